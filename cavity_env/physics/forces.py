@@ -1,0 +1,123 @@
+"""Force terms of the cavity model: the plain NumPy reference.
+
+Every term is a pure function ``term(model, x, v) -> (B, N, 3)`` of positions and velocities
+(B, N, 3) in m and m/s, returning forces in N. :func:`total_force` sums the terms that are on in
+``model.terms`` (a term that is off is never evaluated) plus the external per-node forces;
+:func:`acceleration` divides by the lumped masses and holds pinned vertices still.
+
+The fast kernel in :mod:`cavity_env.physics.kernels` must agree with these functions to round-off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cavity_env.physics.model import FloatArray, Model
+
+SHAPE_DAMPING_EPS = 1e-9
+"""Below ``|dx| < SHAPE_DAMPING_EPS * bounding_radius`` the eq. 3 damping term is taken as zero.
+
+Why: eq. 3 projects the velocity on ``dx / |dx|``, a direction that is undefined at ``dx = 0`` -
+exactly the rest state - and whose limit depends on the approach direction. Its magnitude is bounded
+by ``kd_shape |v|`` whatever the direction, so dropping it inside a ball of 1e-9 bounding radii
+changes the force by at most that bound on a set of negligible size, keeps the rest state an exact
+equilibrium, and stays finite where ``|dx|`` underflows (``dx = 1e-300`` squares to 0). The elastic
+part ``-ks_shape dx`` is continuous and kept everywhere.
+"""
+
+
+def _scatter(matrix: object, values: FloatArray) -> FloatArray:
+    """Sum per-item vectors (B, K, 3) into nodes with a sparse (N, K) matrix -> (B, N, 3)."""
+    b, k, _ = values.shape
+    flat = np.moveaxis(values, 1, 0).reshape(k, b * 3)
+    out = matrix @ flat  # type: ignore[operator]
+    return np.ascontiguousarray(np.moveaxis(np.asarray(out).reshape(-1, b, 3), 1, 0))
+
+
+def _safe_unit(dx: FloatArray, length: FloatArray) -> FloatArray:
+    """dx / |dx|, and 0 where |dx| == 0."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = dx / length[..., None]
+    return np.where(length[..., None] > 0.0, u, 0.0)
+
+
+def surface_spring_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Damped edge springs, eq. 2: ``g1 = -[ks (|dx| - r) + kd (dv . dx/|dx|)] dx/|dx|``, ``g2 = -g1``."""
+    i, j = model.edges[:, 0], model.edges[:, 1]
+    dx = x[:, i] - x[:, j]
+    dv = v[:, i] - v[:, j]
+    length = np.sqrt(np.einsum("bek,bek->be", dx, dx))
+    u = _safe_unit(dx, length)
+    magnitude = model.ks * (length - model.rest_length) + model.kd * np.einsum("bek,bek->be", dv, u)
+    return _scatter(model.edge_incidence, -magnitude[..., None] * u)
+
+
+def shape_spring_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Shape-preserving springs, eq. 3: ``g = -[k's |dx| + k'd (v . dx/|dx|)] dx/|dx|``.
+
+    ``dx = x - x_virtual`` with the virtual node fixed at the rest position (rest length 0), so the
+    elastic part is ``-k's dx``. See :data:`SHAPE_DAMPING_EPS` for the limit ``dx -> 0``.
+    """
+    dx = x - model.rest_positions
+    force = -model.ks_shape * dx
+    if model.kd_shape > 0.0:
+        length = np.sqrt(np.einsum("bnk,bnk->bn", dx, dx))
+        defined = length > SHAPE_DAMPING_EPS * model.bounding_radius
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(defined[..., None], dx / length[..., None], 0.0)
+        force = force - model.kd_shape * np.einsum("bnk,bnk->bn", v, u)[..., None] * u
+    return force
+
+
+def node_damping_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Node damping of eq. 1: ``-gamma v``."""
+    return -model.gamma * v
+
+
+def gravity_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Uniform gravity ``m g``."""
+    g = np.asarray(model.gravity, dtype=x.dtype)
+    return np.broadcast_to(model.mass[:, None] * g, x.shape).copy()
+
+
+def enclosed_volume(model: Model, x: FloatArray) -> FloatArray:
+    """Signed enclosed volume by the divergence theorem, (B,), m^3 (positive for outward winding)."""
+    a, b, c = (x[:, model.faces[:, k]] for k in range(3))
+    return np.einsum("bfk,bfk->b", a, np.cross(b, c)) / 6.0
+
+
+def volume_gradient(model: Model, x: FloatArray) -> FloatArray:
+    """dV/dx for every vertex, (B, N, 3), m^2: each face adds ``x_b x x_c / 6`` to corner a (cyclic)."""
+    a, b, c = (x[:, model.faces[:, k]] for k in range(3))
+    corners = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2) / 6.0  # (B, F, 3, 3)
+    return _scatter(model.corner_incidence, corners.reshape(x.shape[0], -1, 3))
+
+
+def volume_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Volume penalty ``F = -dE/dx`` with ``E = K (V - V_t)^2 / (2 V_t)``: a gas-like pressure."""
+    target = model.target_volume
+    pressure = -model.bulk_modulus_pa * (enclosed_volume(model, x) - target) / target  # (B,), Pa
+    return pressure[:, None, None] * volume_gradient(model, x)
+
+
+TERMS = {
+    "surface_springs": surface_spring_force,
+    "shape_springs": shape_spring_force,
+    "node_damping": node_damping_force,
+    "gravity": gravity_force,
+    "volume": volume_force,
+}
+"""Force term functions by the name of their switch in :class:`~cavity_env.physics.model.Terms`."""
+
+
+def total_force(model: Model, x: FloatArray, v: FloatArray, f_ext: FloatArray | None = None) -> FloatArray:
+    """Sum of the active force terms plus external forces ``f_ext`` (B, N, 3) or (N, 3), N."""
+    force = np.zeros_like(x) if f_ext is None else np.broadcast_to(f_ext, x.shape).astype(x.dtype)
+    for name in model.terms.names():
+        force = force + TERMS[name](model, x, v)
+    return force
+
+
+def acceleration(model: Model, x: FloatArray, v: FloatArray, f_ext: FloatArray | None = None) -> FloatArray:
+    """Node accelerations ``F / m`` (B, N, 3), m/s^2; zero at pinned vertices."""
+    return total_force(model, x, v, f_ext) * model.inv_mass[:, None]

@@ -1,0 +1,122 @@
+"""Time integrators behind one signature, chosen by name.
+
+An integrator advances ``(x, v)`` by one step ``dt`` of a second-order system ``x'' = a(x, v)``:
+``integrator(dynamics, x, v, dt) -> (x, v)``. It knows no force term: the system is the
+:class:`Dynamics` it is handed. Integrators that need more than accelerations (implicit Euler needs
+the force Jacobians) find it on the same object. :func:`make_integrator` builds one by name from
+:data:`INTEGRATORS`, with its options (e.g. the tolerance of the adaptive pair).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from cavity_env.physics.model import FloatArray
+
+AccelFn = Callable[[FloatArray, FloatArray], FloatArray]
+"""``a(x, v)``: accelerations (B, N, 3) from positions and velocities (B, N, 3)."""
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """A second-order system handed to an integrator."""
+
+    accel: AccelFn
+    """Accelerations ``a(x, v)``, m/s^2."""
+    linearize: Callable[[FloatArray, FloatArray, int], Any] | None = None
+    """Optional ``linearize(x, v, b)``: force Jacobians of environment ``b`` (used by implicit Euler)."""
+    mass: FloatArray | None = None
+    """Lumped masses (N,), kg, with ``inv_mass`` 0 at pinned vertices (used by implicit Euler)."""
+    inv_mass: FloatArray | None = None
+    """1 / m at free vertices, 0 at pinned ones, (N,), 1/kg."""
+
+
+class Integrator(Protocol):
+    """``integrator(dynamics, x, v, dt) -> (x, v)``."""
+
+    def __call__(
+        self, dynamics: Dynamics, x: FloatArray, v: FloatArray, dt: float
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+
+def explicit_euler(
+    dynamics: Dynamics, x: FloatArray, v: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Forward Euler: ``x += dt v``, ``v += dt a(x, v)`` (both from the old state); order 1."""
+    a = dynamics.accel(x, v)
+    return x + dt * v, v + dt * a
+
+
+def semi_implicit_euler(
+    dynamics: Dynamics, x: FloatArray, v: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Symplectic Euler: ``v += dt a(x, v)`` first, then ``x += dt v_new``; order 1, symplectic."""
+    v_new = v + dt * dynamics.accel(x, v)
+    return x + dt * v_new, v_new
+
+
+def rk4(dynamics: Dynamics, x: FloatArray, v: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Classical 4th-order Runge-Kutta on the first-order system ``(x, v)' = (v, a)``, as in the paper."""
+    h = dt
+    a1 = dynamics.accel(x, v)
+    x2, v2 = x + 0.5 * h * v, v + 0.5 * h * a1
+    a2 = dynamics.accel(x2, v2)
+    x3, v3 = x + 0.5 * h * v2, v + 0.5 * h * a2
+    a3 = dynamics.accel(x3, v3)
+    x4, v4 = x + h * v3, v + h * a3
+    a4 = dynamics.accel(x4, v4)
+    x_new = x + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v_new = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return x_new, v_new
+
+
+@dataclass(frozen=True)
+class IntegratorInfo:
+    """What the registry knows about one integrator."""
+
+    factory: Callable[..., Integrator]
+    """Builds the integrator from its options."""
+    order: int
+    """Global order of accuracy."""
+    explicit: bool
+    """True if a step costs only force evaluations."""
+    kernel: bool
+    """True if the fast kernel implements it (fixed-step explicit schemes)."""
+    options: tuple[str, ...] = ()
+    """Names of the options ``factory`` accepts."""
+
+
+def _fixed(fn: Integrator) -> Callable[..., Integrator]:
+    def factory() -> Integrator:
+        return fn
+
+    return factory
+
+
+INTEGRATORS: dict[str, IntegratorInfo] = {
+    "explicit_euler": IntegratorInfo(_fixed(explicit_euler), order=1, explicit=True, kernel=True),
+    "semi_implicit_euler": IntegratorInfo(_fixed(semi_implicit_euler), order=1, explicit=True, kernel=True),
+    "rk4": IntegratorInfo(_fixed(rk4), order=4, explicit=True, kernel=True),
+}
+"""Integrators by name. ``rk4`` is the default, as in the paper."""
+
+DEFAULT_INTEGRATOR = "rk4"
+
+
+def register(name: str, info: IntegratorInfo) -> None:
+    """Add an integrator to the registry (used by the modules that define the others)."""
+    INTEGRATORS[name] = info
+
+
+def make_integrator(name: str, **options: Any) -> Integrator:
+    """Build the integrator ``name`` with ``options``; unknown names or options raise ``ValueError``."""
+    if name not in INTEGRATORS:
+        raise ValueError(f"integrator {name!r} is not one of {sorted(INTEGRATORS)}")
+    info = INTEGRATORS[name]
+    unknown = sorted(set(options) - set(info.options))
+    if unknown:
+        allowed = list(info.options) or "none"
+        raise ValueError(f"integrator {name!r}: unknown option(s) {unknown}; allowed: {allowed}")
+    return info.factory(**options)

@@ -1,0 +1,239 @@
+"""The frozen physical model of a cavity and its mutable batched state.
+
+A :class:`Model` holds everything that does not change during a simulation: topology, rest lengths,
+lumped masses, pinned vertices, the material constants of the paper (eq. 1-3), which force terms are
+on, and the virtual-node anchors of the shape-preserving springs (the rest positions). A
+:class:`State` holds node positions and velocities for a batch of ``B`` environments that share one
+model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.floating[Any]]
+IntArray = NDArray[np.int64]
+
+_DTYPES = {"float64": np.float64, "float32": np.float32}
+
+
+class TopologyLike(Protocol):
+    """Anything with the topology arrays of :class:`cavity_env.mesh.Topology`."""
+
+    @property
+    def vertices(self) -> FloatArray: ...
+    @property
+    def faces(self) -> IntArray: ...
+    @property
+    def edges(self) -> IntArray: ...
+    @property
+    def rest_length(self) -> FloatArray: ...
+    @property
+    def mass(self) -> FloatArray: ...
+    @property
+    def pinned(self) -> NDArray[np.bool_]: ...
+
+
+@dataclass(frozen=True)
+class Terms:
+    """Which force terms are computed. A term that is off costs nothing."""
+
+    surface_springs: bool = True
+    """Damped edge springs, eq. 2."""
+    shape_springs: bool = True
+    """Zero-rest-length springs to each vertex's virtual node, eq. 3."""
+    node_damping: bool = True
+    """Velocity damping ``-gamma v`` of eq. 1."""
+    gravity: bool = False
+    """Uniform gravity ``m g``."""
+    volume: bool = False
+    """Enclosed-volume penalty ``E = K (V - V_t)^2 / (2 V_t)`` (the paper's future work)."""
+
+    def names(self) -> tuple[str, ...]:
+        """Names of the terms that are on."""
+        return tuple(f.name for f in fields(self) if getattr(self, f.name))
+
+
+def _frozen(array: NDArray[Any], dtype: Any) -> NDArray[Any]:
+    out = np.array(array, dtype=dtype, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Frozen description of one cavity: topology, material and active force terms.
+
+    All lengths in m, masses in kg, times in s, forces in N.
+    """
+
+    rest_positions: FloatArray
+    """Initial vertex positions = virtual-node anchors of eq. 3, (N, 3), m."""
+    faces: IntArray
+    """Triangles with outward winding, (F, 3), int64."""
+    edges: IntArray
+    """Unique undirected edges ``(i, j)``, (E, 2), int64."""
+    rest_length: FloatArray
+    """Edge rest lengths r of eq. 2, (E,), m."""
+    mass: FloatArray
+    """Lumped vertex masses m_i of eq. 1, (N,), kg."""
+    pinned: NDArray[np.bool_]
+    """Vertices held fixed at their rest position (the support), (N,), bool."""
+    ks: float = 50.0
+    """Surface spring stiffness of eq. 2, N/m."""
+    kd: float = 0.05
+    """Surface spring damping of eq. 2, N s/m."""
+    ks_shape: float = 5.0
+    """Shape-preserving spring stiffness k's of eq. 3, N/m."""
+    kd_shape: float = 0.0
+    """Shape-preserving spring damping k'd of eq. 3, N s/m."""
+    gamma: float = 0.02
+    """Node damping gamma of eq. 1, N s/m."""
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    """Gravitational acceleration, m/s^2 (used only when ``terms.gravity``)."""
+    bulk_modulus_pa: float = 0.0
+    """Volume penalty stiffness K, Pa (used only when ``terms.volume``)."""
+    target_volume_ratio: float = 1.0
+    """Target enclosed volume over rest volume (>1 inflates a balloon)."""
+    terms: Terms = field(default_factory=Terms)
+    """Which force terms are on."""
+    dtype: str = "float64"
+    """Floating-point precision of the simulation: "float64" (default) or "float32"."""
+
+    def __post_init__(self) -> None:
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"Model.dtype: {self.dtype!r} is not one of {sorted(_DTYPES)}")
+        fdt = _DTYPES[self.dtype]
+        n = np.asarray(self.rest_positions).shape[0]
+        checks = {
+            "rest_positions": (self.rest_positions, (n, 3)),
+            "mass": (self.mass, (n,)),
+            "pinned": (self.pinned, (n,)),
+            "rest_length": (self.rest_length, (np.asarray(self.edges).shape[0],)),
+        }
+        for name, (arr, shape) in checks.items():
+            if np.asarray(arr).shape != shape:
+                raise ValueError(f"Model.{name}: shape {np.asarray(arr).shape}, expected {shape}")
+        for name in ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"Model.{name}: {value!r} must be finite and >= 0")
+        if not (math.isfinite(self.target_volume_ratio) and self.target_volume_ratio > 0.0):
+            raise ValueError(f"Model.target_volume_ratio: {self.target_volume_ratio!r} must be > 0")
+        mass = np.asarray(self.mass, dtype=np.float64)
+        if not (np.all(np.isfinite(mass)) and np.all(mass > 0.0)):
+            raise ValueError("Model.mass: every vertex mass must be finite and > 0")
+        object.__setattr__(self, "rest_positions", _frozen(self.rest_positions, fdt))
+        object.__setattr__(self, "faces", _frozen(self.faces, np.int64))
+        object.__setattr__(self, "edges", _frozen(self.edges, np.int64))
+        object.__setattr__(self, "rest_length", _frozen(self.rest_length, fdt))
+        object.__setattr__(self, "mass", _frozen(self.mass, fdt))
+        object.__setattr__(self, "pinned", _frozen(self.pinned, np.bool_))
+        object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+
+    @classmethod
+    def from_topology(cls, topology: TopologyLike, **params: Any) -> Model:
+        """Build a model from mesh topology arrays and material parameters."""
+        return cls(
+            rest_positions=topology.vertices,
+            faces=topology.faces,
+            edges=topology.edges,
+            rest_length=topology.rest_length,
+            mass=topology.mass,
+            pinned=topology.pinned,
+            **params,
+        )
+
+    def replace(self, **changes: Any) -> Model:
+        """A copy with some fields changed (e.g. ``terms``, ``ks_shape``)."""
+        return replace(self, **changes)
+
+    @property
+    def n_vertices(self) -> int:
+        """Number of vertices N."""
+        return int(self.rest_positions.shape[0])
+
+    @property
+    def n_edges(self) -> int:
+        """Number of unique edges E."""
+        return int(self.edges.shape[0])
+
+    @property
+    def float_dtype(self) -> type[np.floating[Any]]:
+        """The numpy float type of every state array."""
+        return _DTYPES[self.dtype]
+
+    @cached_property
+    def inv_mass(self) -> FloatArray:
+        """1 / m_i, and 0 at pinned vertices so they never accelerate, (N,), 1/kg."""
+        inv = np.where(self.pinned, 0.0, 1.0 / self.mass.astype(np.float64)).astype(self.float_dtype)
+        inv.setflags(write=False)
+        return inv
+
+    @cached_property
+    def rest_volume(self) -> float:
+        """Enclosed volume of the rest shape, m^3."""
+        a, b, c = (self.rest_positions[self.faces[:, k]].astype(np.float64) for k in range(3))
+        return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+    @property
+    def target_volume(self) -> float:
+        """Target volume V_t of the volume term, m^3."""
+        return self.rest_volume * self.target_volume_ratio
+
+    @cached_property
+    def bounding_radius(self) -> float:
+        """Largest distance of a rest vertex from the rest centroid, m (the unit of shape error)."""
+        p = self.rest_positions.astype(np.float64)
+        return float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)))
+
+    @cached_property
+    def edge_incidence(self) -> sp.csr_matrix:
+        """Sparse (N, E) matrix with +1 at (i, e) and -1 at (j, e): scatters edge forces to nodes."""
+        e = self.n_edges
+        rows = np.concatenate([self.edges[:, 0], self.edges[:, 1]])
+        cols = np.concatenate([np.arange(e), np.arange(e)])
+        vals = np.concatenate([np.ones(e), -np.ones(e)]).astype(self.float_dtype)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_vertices, e))
+
+    @cached_property
+    def corner_incidence(self) -> sp.csr_matrix:
+        """Sparse (N, 3F) 0/1 matrix: scatters per-face-corner vectors to their vertices."""
+        f = self.faces.shape[0]
+        rows = self.faces.reshape(-1)
+        cols = np.arange(3 * f)
+        vals = np.ones(3 * f, dtype=self.float_dtype)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_vertices, 3 * f))
+
+    def state(self, batch_size: int = 1) -> State:
+        """The rest state for ``batch_size`` environments (zero velocity)."""
+        if batch_size < 1:
+            raise ValueError(f"batch_size: {batch_size} must be >= 1")
+        x = np.broadcast_to(self.rest_positions, (batch_size, *self.rest_positions.shape)).copy()
+        return State(x=x, v=np.zeros_like(x))
+
+
+@dataclass
+class State:
+    """Mutable batched simulation state."""
+
+    x: FloatArray
+    """Node positions, (B, N, 3), m."""
+    v: FloatArray
+    """Node velocities, (B, N, 3), m/s."""
+
+    @property
+    def batch_size(self) -> int:
+        """Number of environments B."""
+        return int(self.x.shape[0])
+
+    def copy(self) -> State:
+        """A deep copy."""
+        return State(x=self.x.copy(), v=self.v.copy())

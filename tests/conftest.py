@@ -1,0 +1,44 @@
+"""Shared fixtures: small models built straight from trimesh icospheres (independent of the mesh layer)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+import trimesh
+
+from cavity_env.physics import Model
+
+
+def sphere_model(
+    subdivisions: int = 1,
+    radius_m: float = 0.05,
+    total_mass_kg: float = 0.1,
+    pinned: Any = None,
+    **params: Any,
+) -> Model:
+    """A model on an icosphere with uniform lumped masses (tests only)."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius_m)
+    edges = np.asarray(mesh.edges_unique, dtype=np.int64)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    n = len(vertices)
+    mask = np.zeros(n, dtype=bool)
+    if pinned is not None:
+        mask[pinned] = True
+    topo = SimpleNamespace(
+        vertices=vertices,
+        faces=np.asarray(mesh.faces, dtype=np.int64),
+        edges=edges,
+        rest_length=np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1),
+        mass=np.full(n, total_mass_kg / n),
+        pinned=mask,
+    )
+    return Model.from_topology(topo, **params)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator: every test run sees the same random states."""
+    return np.random.default_rng(12345)
