@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.floating[Any]]
 IntArray = NDArray[np.int64]
 
-_DTYPES = {"float64": np.float64, "float32": np.float32}
+_DTYPES: dict[str, type[np.floating[Any]]] = {"float64": np.float64, "float32": np.float32}
 
 
 class TopologyLike(Protocol):

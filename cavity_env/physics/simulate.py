@@ -78,5 +78,5 @@ def step(
     advance = make_integrator(integrator, **(options or {}))
     dyn = model_dynamics(model, f)
     for _ in range(substeps):
-        x, v = advance(dyn, x, v, dtype(dt))
+        x, v = advance(dyn, x, v, float(dt))
     return State(x=x, v=v)
