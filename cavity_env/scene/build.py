@@ -1,0 +1,111 @@
+"""Turn a validated :class:`~cavity_env.scene.spec.Scene` into a mesh and a physics :class:`Model`.
+
+Here the scene meets the mesh and physics layers: the mesh is built or loaded, vertices pinned,
+masses lumped, and the step checked against the integrator's stable-step estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cavity_env.mesh import MeshError, SurfaceMesh, build_topology, cap_vertices, load_mesh, primitive
+from cavity_env.physics.model import IntArray, Model
+from cavity_env.physics.stability import TopMode, stable_dt, top_mode
+from cavity_env.scene.schema import SceneError
+from cavity_env.scene.spec import Scene
+
+
+@dataclass(frozen=True, eq=False)
+class BuiltScene:
+    """A scene with its mesh, physics model and stability figures."""
+
+    scene: Scene
+    mesh: SurfaceMesh
+    model: Model
+    top_mode: TopMode
+    """The model's highest mode at rest."""
+    stable_dt_s: float
+    """Stable-step estimate of the scene's integrator, s (inf if unbounded)."""
+
+
+def build_mesh(scene: Scene) -> SurfaceMesh:
+    """The scene's closed surface mesh (primitive or file), validated by the mesh layer."""
+    spec = scene.mesh
+    if spec.file:
+        path = Path(spec.file)
+        if not path.is_absolute():
+            path = Path(scene.source).parent / path
+        try:
+            return load_mesh(path, fix_orientation=spec.fix_orientation, scale=spec.scale)
+        except FileNotFoundError as err:
+            raise SceneError(f"{scene.source}: [mesh] file = {spec.file!r}: no such file ({path})") from err
+    try:
+        return primitive(spec.primitive, **spec.params)
+    except MeshError:
+        raise
+    except (ValueError, TypeError) as err:
+        raise SceneError(f"{scene.source}: [mesh.params] {err}") from err
+
+
+def pinned_vertices(scene: Scene, mesh: SurfaceMesh) -> IntArray:
+    """Indices of the vertices the scene's support pins."""
+    sup = scene.support
+    if sup.pin == "none":
+        return np.zeros(0, dtype=np.int64)
+    if sup.pin == "indices":
+        idx = np.asarray(sup.indices, dtype=np.int64)
+        if idx.max() >= mesh.n_vertices:
+            raise SceneError(
+                f"{scene.source}: [support] indices: {int(idx.max())} is out of range for a mesh of"
+                f" {mesh.n_vertices} vertices (allowed 0..{mesh.n_vertices - 1})"
+            )
+        return np.unique(idx)
+    caps = [cap_vertices(mesh, sup.direction, sup.fraction)]
+    if sup.pin == "both_ends":
+        caps.append(cap_vertices(mesh, tuple(-c for c in sup.direction), sup.fraction))
+    return np.unique(np.concatenate(caps))
+
+
+def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
+    """The physics model of the scene (no stability check)."""
+    mesh = build_mesh(scene) if mesh is None else mesh
+    pinned = pinned_vertices(scene, mesh)
+    try:
+        topology = build_topology(mesh, scene.material.total_mass_kg, pinned=pinned)
+    except ValueError as err:
+        raise SceneError(f"{scene.source}: [support] {err}") from err
+    mat = scene.material
+    return Model.from_topology(
+        topology,
+        ks=mat.ks,
+        kd=mat.kd,
+        ks_shape=mat.ks_shape,
+        kd_shape=mat.kd_shape,
+        gamma=mat.gamma,
+        bulk_modulus_pa=mat.bulk_modulus_pa,
+        target_volume_ratio=mat.target_volume_ratio,
+        gravity=scene.simulation.gravity_m_s2,
+        terms=scene.terms,
+        dtype=scene.simulation.dtype,
+    )
+
+
+def build_scene(scene: Scene) -> BuiltScene:
+    """Build the scene and refuse a step beyond the stable-step estimate unless overridden."""
+    mesh = build_mesh(scene)
+    model = build_model(scene, mesh)
+    mode = top_mode(model)
+    sim = scene.simulation
+    limit = stable_dt(model, sim.integrator, mode)
+    if sim.dt_s > limit and not sim.allow_unstable_dt:
+        shown = "0 (unstable at every step)" if limit == 0.0 else f"{limit:.3g} s"
+        raise SceneError(
+            f"{scene.source}: [simulation] dt_s = {sim.dt_s:g}: beyond the stable-step estimate {shown} of"
+            f" integrator {sim.integrator!r} for this model (omega_max = {mode.omega:.4g} rad/s, damping"
+            f" ratio {mode.damping_ratio:.3g}); lower dt_s, pick another integrator, or set"
+            " allow_unstable_dt = true"
+        )
+    return BuiltScene(scene=scene, mesh=mesh, model=model, top_mode=mode, stable_dt_s=limit)

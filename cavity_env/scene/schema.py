@@ -1,0 +1,177 @@
+"""Strict conversion of TOML tables into frozen, typed dataclasses.
+
+Each field declares its unit, documentation and allowed range in its metadata (:func:`spec`). The
+loader refuses unknown keys, wrong types, non-finite numbers and out-of-range values with a
+:class:`SceneError` that names the file, the table, the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+T = TypeVar("T")
+
+
+class SceneError(ValueError):
+    """A scene file or override is invalid; the message names file, table, key and the allowed values."""
+
+
+def spec(
+    default: Any,
+    *,
+    doc: str,
+    unit: str = "",
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+) -> Any:
+    """A dataclass field with its unit, docstring and allowed range for strict loading."""
+    meta = {"doc": doc, "unit": unit, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices}
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def describe_range(meta: Mapping[str, Any]) -> str:
+    """The allowed range of a field in words, e.g. ``"> 0 and <= 1e+06"``."""
+    if meta.get("choices") is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    parts = [
+        f"{op} {meta[key]:g}"
+        for key, op in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))
+        if meta.get(key) is not None
+    ]
+    return " and ".join(parts) if parts else "any"
+
+
+def _where(source: str, table: str, key: str) -> str:
+    return f"{source}: [{table}] {key}" if table else f"{source}: {key}"
+
+
+def _check_number(value: float, meta: Mapping[str, Any], where: str) -> None:
+    if not math.isfinite(value):
+        raise SceneError(f"{where} = {value!r}: must be a finite number")
+    bad = (
+        (meta.get("gt") is not None and not value > meta["gt"])
+        or (meta.get("ge") is not None and not value >= meta["ge"])
+        or (meta.get("lt") is not None and not value < meta["lt"])
+        or (meta.get("le") is not None and not value <= meta["le"])
+    )
+    if bad:
+        raise SceneError(f"{where} = {value!r}: out of range; allowed: {describe_range(meta)}")
+
+
+def _convert(value: Any, hint: Any, meta: Mapping[str, Any], where: str) -> Any:
+    """Convert one TOML value to ``hint``, checking type and range."""
+    origin = get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in get_args(hint) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(value, args[0], meta, where)
+    if origin is Literal:
+        if value not in get_args(hint):
+            allowed = ", ".join(repr(a) for a in get_args(hint))
+            raise SceneError(f"{where} = {value!r}: not an allowed choice; allowed: {allowed}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise SceneError(f"{where} = {value!r}: must be true or false")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(f"{where} = {value!r}: must be an integer")
+        _check_number(value, meta, where)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SceneError(f"{where} = {value!r}: must be a number")
+        _check_number(float(value), meta, where)
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise SceneError(f"{where} = {value!r}: must be a string")
+        if meta.get("choices") is not None and value not in meta["choices"]:
+            raise SceneError(f"{where} = {value!r}: not an allowed choice; allowed: {describe_range(meta)}")
+        return value
+    if origin is tuple:
+        targs = get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise SceneError(f"{where} = {value!r}: must be an array")
+        if len(targs) == 2 and targs[1] is Ellipsis:
+            return tuple(_convert(v, targs[0], meta, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(targs):
+            raise SceneError(f"{where} = {value!r}: must have exactly {len(targs)} elements")
+        pairs = enumerate(zip(value, targs, strict=True))
+        return tuple(_convert(v, a, meta, f"{where}[{i}]") for i, (v, a) in pairs)
+    if origin is dict or hint is dict:
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{where} = {value!r}: must be a table")
+        return dict(value)
+    raise TypeError(f"schema: unsupported field type {hint!r} at {where}")  # a bug in the schema
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any], *, source: str, table: str = "") -> T:
+    """Build the frozen dataclass ``cls`` from a TOML table, strictly (see the module docstring)."""
+    if not isinstance(data, Mapping):
+        raise SceneError(f"{source}: [{table}] must be a table, got {data!r}")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = f"[{table}]" if table else "top level"
+        raise SceneError(
+            f"{source}: {where}: unknown key(s) {', '.join(unknown)}; allowed keys: {', '.join(fields)}"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        hint = hints[name]
+        sub = f"{table}.{name}" if table else name
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = from_dict(typing.cast(type, hint), value, source=source, table=sub)
+            continue
+        opt = [a for a in get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
+        if opt:
+            kwargs[name] = from_dict(opt[0], value, source=source, table=sub)
+            continue
+        kwargs[name] = _convert(value, hint, fields[name].metadata, _where(source, table, name))
+    return cls(**kwargs)
+
+
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], *, source: str) -> dict[str, Any]:
+    """Set dotted keys (``"material.ks": 100.0``) in a raw TOML dict, before validation."""
+    out = _deep_copy(data)
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        if not all(parts):
+            raise SceneError(f"{source}: override {dotted!r}: not a dotted key like 'material.ks'")
+        node = out
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise SceneError(f"{source}: override {dotted!r}: {part!r} is a value, not a table")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+
+
+def field_docs(cls: type) -> list[tuple[str, str, str, Any, str]]:
+    """(key, unit, allowed range, default, doc) for every field of a spec dataclass (for the docs)."""
+    rows = []
+    hints = get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            continue
+        meta = f.metadata
+        default = f.default if f.default is not dataclasses.MISSING else None
+        rows.append((f.name, meta.get("unit", ""), describe_range(meta), default, meta.get("doc", "")))
+    return rows

@@ -1,0 +1,182 @@
+"""The frozen, typed description of a scene: one dataclass per TOML table.
+
+Units: SI throughout (m, kg, s, N, Pa), stated in each key's name or its ``unit``. Every field's
+default, unit and allowed range live in its metadata; ``scenarios/README.md`` is generated from them.
+Derived values (the control period) are properties, never stored twice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from cavity_env.physics.model import Terms
+from cavity_env.scene.schema import spec
+
+Vec3 = tuple[float, float, float]
+IntegratorName = Literal["explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk"]
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """``[mesh]``: the closed surface, a primitive or a file."""
+
+    primitive: Literal["icosphere", "ellipsoid", "capsule", "tube", "stomach"] = spec(
+        "icosphere", doc="Built-in shape (ignored when `file` is set)."
+    )
+    file: str = spec("", doc="OBJ/STL/PLY file, relative to the scene file; empty = use `primitive`.")
+    scale: float = spec(1.0, doc="Uniform scale applied to a mesh file.", gt=0.0, le=1e3)
+    fix_orientation: bool = spec(False, doc="Flip inward or inconsistent faces of a file mesh.")
+    params: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={"doc": "`[mesh.params]`: the primitive's own parameters (e.g. radius_m)."},
+    )
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """``[material]``: masses and the constants of eq. 1-3 and of the volume term."""
+
+    total_mass_kg: float = spec(0.1, doc="Total mass, lumped on vertices by area.", unit="kg", gt=0.0, le=1e4)
+    ks: float = spec(50.0, doc="Surface spring stiffness (eq. 2).", unit="N/m", ge=0.0, le=1e9)
+    kd: float = spec(0.05, doc="Surface spring damping (eq. 2).", unit="N s/m", ge=0.0, le=1e6)
+    ks_shape: float = spec(
+        5.0, doc="Shape-preserving spring stiffness k's (eq. 3).", unit="N/m", ge=0.0, le=1e9
+    )
+    kd_shape: float = spec(
+        0.0, doc="Shape-preserving spring damping k'd (eq. 3).", unit="N s/m", ge=0.0, le=1e6
+    )
+    gamma: float = spec(0.02, doc="Node damping (eq. 1).", unit="N s/m", ge=0.0, le=1e6)
+    bulk_modulus_pa: float = spec(0.0, doc="Volume-penalty stiffness K.", unit="Pa", ge=0.0, le=1e9)
+    target_volume_ratio: float = spec(
+        1.0, doc="Target volume over rest volume (volume term).", gt=0.0, le=10.0
+    )
+
+
+@dataclass(frozen=True)
+class SupportSpec:
+    """``[support]``: pinned vertices that hold the cavity (tissue around an organ)."""
+
+    pin: Literal["none", "cap", "both_ends", "indices"] = spec(
+        "none",
+        doc="none; cap: the cap facing `direction`; both_ends: the caps at both ends along `direction`;"
+        " indices: the listed `indices`.",
+    )
+    direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Outward direction of the pinned cap (or the tube axis).")
+    fraction: float = spec(0.1, doc="Depth of the pinned cap as a fraction of the extent.", gt=0.0, lt=1.0)
+    indices: tuple[int, ...] = spec((), doc="Pinned vertex indices when pin = 'indices'.", ge=0)
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """``[simulation]``: integrator, steps and precision."""
+
+    integrator: IntegratorName = spec("rk4", doc="Time integrator (rk4 is the paper's).")
+    dt_s: float = spec(5e-4, doc="Physics step.", unit="s", gt=0.0, le=0.1)
+    substeps: int = spec(20, doc="Physics steps per control period (env step).", ge=1, le=100_000)
+    backend: Literal["auto", "numpy", "numba"] = spec("auto", doc="Force/integrator implementation.")
+    dtype: Literal["float64", "float32"] = spec("float64", doc="Floating-point precision.")
+    allow_unstable_dt: bool = spec(
+        False, doc="Accept a dt_s beyond the integrator's stable-step estimate (else refused at load)."
+    )
+    gravity_m_s2: Vec3 = spec((0.0, 0.0, -9.81), doc="Gravity (used when terms.gravity).", unit="m/s^2")
+    options: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={"doc": "`[simulation.options]`: integrator options (e.g. rtol for adaptive_rk)."},
+    )
+
+    @property
+    def control_dt_s(self) -> float:
+        """Duration of one control period (env step), s."""
+        return self.dt_s * self.substeps
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    """``[probes]``: the contact forces the agent applies."""
+
+    count: int = spec(2, doc="Number of probes K.", ge=1, le=32)
+    mode: Literal["push", "grasp"] = spec(
+        "push", doc="push: normal push plus friction-limited tangential part; grasp: may pull."
+    )
+    max_force_n: float = spec(0.5, doc="Largest normal force of a probe.", unit="N", gt=0.0, le=1e9)
+    friction_coefficient: float = spec(
+        0.5, doc="Friction cone: |tangential| <= mu * normal.", ge=0.0, le=10.0
+    )
+    patch_radius_m: float = spec(
+        0.012, doc="Radius of the smooth kernel spreading a probe's force.", unit="m", gt=0.0
+    )
+    placement: Literal["fixed", "sampled"] = spec("sampled", doc="Probe sites fixed or sampled per episode.")
+    directions: tuple[Vec3, ...] = spec((), doc="Fixed sites: directions from the centroid (one per probe).")
+    region_direction: Vec3 = spec((0.0, 0.0, 1.0), doc="Sampled sites: centre direction of the region.")
+    region_angle_deg: float = spec(
+        60.0, doc="Sampled sites: half-angle of the region.", unit="deg", gt=0.0, le=180.0
+    )
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """``[goal]``: goal deformations, reachable by construction."""
+
+    markers: int = spec(32, doc="Marker vertices M whose displacement is the goal (0 = all).", ge=0)
+    force_fraction_range: tuple[float, float] = spec(
+        (0.3, 1.0), doc="Goal forces as a fraction of max_force_n (difficulty).", ge=0.0, le=1.0
+    )
+    settle_time_s: float = spec(1.0, doc="Simulated time to settle a sampled goal force.", unit="s", gt=0.0)
+    success_threshold_m: float = spec(
+        0.002, doc="Success when the RMS marker error is below this.", unit="m", gt=0.0
+    )
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    """``[reward]``: weights of the named reward terms."""
+
+    goal_distance_weight: float = spec(1.0, doc="Weight of -(RMS goal error / success threshold).", ge=0.0)
+    effort_weight: float = spec(0.05, doc="Weight of -(mean squared normalised action).", ge=0.0)
+    success_bonus: float = spec(1.0, doc="Reward while the goal is reached.", ge=0.0)
+    unstable_penalty: float = spec(10.0, doc="Penalty when the simulation diverges.", ge=0.0, le=1e6)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """``[episode]``: episode limits."""
+
+    max_steps: int = spec(100, doc="Env steps before truncation.", ge=1, le=1_000_000)
+    hold_steps: int = spec(0, doc="Terminate after holding success this many steps (0 = never).", ge=0)
+
+
+@dataclass(frozen=True)
+class PressSpec:
+    """``[press]``: the paper's experiment - a force over a patch, on, then off."""
+
+    force_n: float = spec(
+        0.1, doc="Total press force, spread evenly over the patch.", unit="N", ge=0.0, le=1e9
+    )
+    direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Direction of the press force.")
+    patch_direction: Vec3 = spec((0.0, 0.0, 1.0), doc="Outward direction of the pressed cap.")
+    patch_fraction: float = spec(
+        0.15, doc="Depth of the pressed cap as a fraction of the extent.", gt=0.0, lt=1.0
+    )
+    press_s: float = spec(2.0, doc="Press duration.", unit="s", gt=0.0)
+    duration_s: float = spec(6.0, doc="Total simulated time.", unit="s", gt=0.0)
+    record_every_s: float = spec(0.01, doc="Sampling period of the time series.", unit="s", gt=0.0)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A whole scene: what it models (terms) and only that."""
+
+    name: str = spec("scene", doc="Short name.")
+    description: str = spec("", doc="What the scene models.")
+    mesh: MeshSpec = field(default_factory=MeshSpec)
+    material: MaterialSpec = field(default_factory=MaterialSpec)
+    terms: Terms = field(default_factory=Terms)
+    support: SupportSpec = field(default_factory=SupportSpec)
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+    probes: ProbeSpec = field(default_factory=ProbeSpec)
+    goal: GoalSpec = field(default_factory=GoalSpec)
+    reward: RewardSpec = field(default_factory=RewardSpec)
+    episode: EpisodeSpec = field(default_factory=EpisodeSpec)
+    press: PressSpec | None = None
+    source: str = spec("<defaults>", doc="Where the scene was loaded from (set by the loader).")
