@@ -114,6 +114,8 @@ class Model:
         n = np.asarray(self.rest_positions).shape[0]
         checks = {
             "rest_positions": (self.rest_positions, (n, 3)),
+            "faces": (self.faces, (np.asarray(self.faces).shape[0], 3)),
+            "edges": (self.edges, (np.asarray(self.edges).shape[0], 2)),
             "mass": (self.mass, (n,)),
             "pinned": (self.pinned, (n,)),
             "rest_length": (self.rest_length, (np.asarray(self.edges).shape[0],)),
