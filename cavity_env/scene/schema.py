@@ -31,9 +31,11 @@ def spec(
     le: float | None = None,
     lt: float | None = None,
     choices: tuple[Any, ...] | None = None,
+    set_by_loader: bool = False,
 ) -> Any:
     """A dataclass field with its unit, docstring and allowed range for strict loading."""
     meta = {"doc": doc, "unit": unit, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices}
+    meta["set_by_loader"] = set_by_loader  # not a key of the file: refused, and not listed as allowed
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -47,6 +49,12 @@ def describe_range(meta: Mapping[str, Any]) -> str:
         if meta.get(key) is not None
     ]
     return " and ".join(parts) if parts else "any"
+
+
+def _allowed(meta: Mapping[str, Any]) -> str:
+    """``"; allowed: ..."`` for a type error, so it names the range too (empty when unconstrained)."""
+    described = describe_range(meta)
+    return "" if described == "any" else f"; allowed: {described}"
 
 
 def _where(source: str, table: str, key: str) -> str:
@@ -85,25 +93,27 @@ def _convert(value: Any, hint: Any, meta: Mapping[str, Any], where: str) -> Any:
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise SceneError(f"{where} = {value!r}: must be an integer")
+            raise SceneError(f"{where} = {value!r}: must be an integer{_allowed(meta)}")
         _check_number(value, meta, where)
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise SceneError(f"{where} = {value!r}: must be a number")
+            raise SceneError(f"{where} = {value!r}: must be a number{_allowed(meta)}")
         _check_number(float(value), meta, where)
         return float(value)
     if hint is str:
         if not isinstance(value, str):
-            raise SceneError(f"{where} = {value!r}: must be a string")
+            raise SceneError(f"{where} = {value!r}: must be a string{_allowed(meta)}")
         if meta.get("choices") is not None and value not in meta["choices"]:
             raise SceneError(f"{where} = {value!r}: not an allowed choice; allowed: {describe_range(meta)}")
         return value
     if origin is tuple:
         targs = get_args(hint)
+        variadic = len(targs) == 2 and targs[1] is Ellipsis
         if not isinstance(value, list | tuple):
-            raise SceneError(f"{where} = {value!r}: must be an array")
-        if len(targs) == 2 and targs[1] is Ellipsis:
+            size = "" if variadic else f" of {len(targs)} elements"
+            raise SceneError(f"{where} = {value!r}: must be an array{size}")
+        if variadic:
             return tuple(_convert(v, targs[0], meta, f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(targs):
             raise SceneError(f"{where} = {value!r}: must have exactly {len(targs)} elements")
@@ -122,11 +132,12 @@ def from_dict(cls: type[T], data: Mapping[str, Any], *, source: str, table: str 
         raise SceneError(f"{source}: [{table}] must be a table, got {data!r}")
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
+    allowed = [name for name, f in fields.items() if not f.metadata.get("set_by_loader")]
+    unknown = sorted(set(data) - set(allowed))
     if unknown:
         where = f"[{table}]" if table else "top level"
         raise SceneError(
-            f"{source}: {where}: unknown key(s) {', '.join(unknown)}; allowed keys: {', '.join(fields)}"
+            f"{source}: {where}: unknown key(s) {', '.join(unknown)}; allowed keys: {', '.join(allowed)}"
         )
     kwargs: dict[str, Any] = {}
     for name, value in data.items():

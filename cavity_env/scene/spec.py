@@ -179,4 +179,6 @@ class Scene:
     reward: RewardSpec = field(default_factory=RewardSpec)
     episode: EpisodeSpec = field(default_factory=EpisodeSpec)
     press: PressSpec | None = None
-    source: str = spec("<defaults>", doc="Where the scene was loaded from (set by the loader).")
+    source: str = spec(
+        "<defaults>", doc="Where the scene was loaded from (set by the loader).", set_by_loader=True
+    )
