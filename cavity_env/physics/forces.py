@@ -46,7 +46,8 @@ def surface_spring_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArr
     i, j = model.edges[:, 0], model.edges[:, 1]
     dx = x[:, i] - x[:, j]
     dv = v[:, i] - v[:, j]
-    length = np.sqrt(np.einsum("bek,bek->be", dx, dx))
+    # The arithmetic of the rest lengths (mesh topology) and spring_energy: rest is an exact equilibrium.
+    length = np.linalg.norm(dx, axis=2)
     u = _safe_unit(dx, length)
     magnitude = model.ks * (length - model.rest_length) + model.kd * np.einsum("bek,bek->be", dv, u)
     return _scatter(model.edge_incidence, -magnitude[..., None] * u)

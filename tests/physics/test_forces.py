@@ -121,6 +121,20 @@ def test_gravity_is_m_g_at_every_vertex(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(f.sum(axis=1), np.tile(model.mass.sum() * np.array(g), (3, 1)), rtol=1e-12)
 
 
+# --- the rest state is an exact equilibrium ------------------------------------------------------------
+
+REST_TERMS = ["surface_springs", "shape_springs", "node_damping"]
+
+
+@pytest.mark.parametrize("subdivisions", [1, 2, 3])
+@pytest.mark.parametrize("name", REST_TERMS)
+def test_every_term_is_exactly_zero_at_rest(name: str, subdivisions: int) -> None:
+    """At the rest shape with v = 0 each internal/elastic term is exactly 0 N, not merely round-off."""
+    model = sphere_model(subdivisions, kd_shape=0.3, bulk_modulus_pa=1e4)
+    state = model.state(2)
+    np.testing.assert_array_equal(fo.TERMS[name](model, state.x, state.v), 0.0)
+
+
 # --- conservative terms: force = -grad energy ---------------------------------------------------------
 
 CONSERVATIVE = [
