@@ -63,7 +63,7 @@ def _where(source: str, table: str, key: str) -> str:
 
 def _check_number(value: float, meta: Mapping[str, Any], where: str) -> None:
     if not math.isfinite(value):
-        raise SceneError(f"{where} = {value!r}: must be a finite number")
+        raise SceneError(f"{where} = {value!r}: must be a finite number{_allowed(meta)}")
     bad = (
         (meta.get("gt") is not None and not value > meta["gt"])
         or (meta.get("ge") is not None and not value >= meta["ge"])

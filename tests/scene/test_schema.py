@@ -22,3 +22,8 @@ def test_unknown_top_level_key_lists_allowed_keys_but_not_source(refused: Callab
     """The loader-set `source` is not advertised as a key the file may set."""
     message = refused('nmae = "typo"\n', "top level", "unknown key(s) nmae", "allowed keys: name, descr")
     assert "source" not in message.split("allowed keys:")[1]
+
+
+def test_nan_names_the_range(refused: Callable[..., str]) -> None:
+    """TOML's `nan` is a float: refused as non-finite, with the range."""
+    refused("[material]\nks = nan\n", "[material] ks = nan", "finite", "allowed: >= 0 and <= 1e+09")
