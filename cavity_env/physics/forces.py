@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.physics.model import FloatArray, Model, signed_volume
 
 SHAPE_DAMPING_EPS = 1e-9
 """Below ``|dx| < SHAPE_DAMPING_EPS * bounding_radius`` the eq. 3 damping term is taken as zero.
@@ -83,8 +83,7 @@ def gravity_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
 
 def enclosed_volume(model: Model, x: FloatArray) -> FloatArray:
     """Signed enclosed volume by the divergence theorem, (B,), m^3 (positive for outward winding)."""
-    a, b, c = (x[:, model.faces[:, k]] for k in range(3))
-    return np.einsum("bfk,bfk->b", a, np.cross(b, c)) / 6.0
+    return signed_volume(x, model.faces)
 
 
 def volume_gradient(model: Model, x: FloatArray) -> FloatArray:

@@ -61,6 +61,16 @@ class Terms:
         return tuple(f.name for f in fields(self) if getattr(self, f.name))
 
 
+def signed_volume(x: FloatArray, faces: IntArray) -> FloatArray:
+    """Signed enclosed volume of each surface ``x`` (B, N, 3) by the divergence theorem, (B,), m^3.
+
+    Per-face triple products are summed along the face axis on their own, so an environment's volume is
+    the same to the bit whatever batch it sits in (a single ``einsum`` over faces and batch is not).
+    """
+    a, b, c = (x[:, faces[:, k]] for k in range(3))
+    return np.einsum("bfk,bfk->bf", a, np.cross(b, c)).sum(axis=1) / 6.0
+
+
 def _frozen(array: NDArray[Any], dtype: Any) -> NDArray[Any]:
     out = np.array(array, dtype=dtype, copy=True)
     out.setflags(write=False)
@@ -181,9 +191,8 @@ class Model:
 
     @cached_property
     def rest_volume(self) -> float:
-        """Enclosed volume of the rest shape, m^3."""
-        a, b, c = (self.rest_positions[self.faces[:, k]].astype(np.float64) for k in range(3))
-        return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+        """Enclosed volume of the rest shape, m^3 (the arithmetic of ``enclosed_volume``: exact at rest)."""
+        return float(signed_volume(self.rest_positions[None].astype(np.float64), self.faces)[0])
 
     @property
     def target_volume(self) -> float:

@@ -123,7 +123,7 @@ def test_gravity_is_m_g_at_every_vertex(rng: np.random.Generator) -> None:
 
 # --- the rest state is an exact equilibrium ------------------------------------------------------------
 
-REST_TERMS = ["surface_springs", "shape_springs", "node_damping"]
+REST_TERMS = ["surface_springs", "shape_springs", "node_damping", "volume"]
 
 
 @pytest.mark.parametrize("subdivisions", [1, 2, 3])
@@ -133,6 +133,17 @@ def test_every_term_is_exactly_zero_at_rest(name: str, subdivisions: int) -> Non
     model = sphere_model(subdivisions, kd_shape=0.3, bulk_modulus_pa=1e4)
     state = model.state(2)
     np.testing.assert_array_equal(fo.TERMS[name](model, state.x, state.v), 0.0)
+
+
+@pytest.mark.parametrize("name", list(fo.TERMS))
+def test_each_env_force_is_bit_identical_whatever_the_batch(name: str, rng: np.random.Generator) -> None:
+    """A term's force on env b does not depend on which or how many other envs share the batch."""
+    model = sphere_model(2, kd_shape=0.3, bulk_modulus_pa=1e4, target_volume_ratio=1.1)
+    x, v = perturbed(model, rng, batch=16)
+    full = fo.TERMS[name](model, x, v)
+    for b, size in ((0, 1), (0, 2), (3, 1), (5, 4)):
+        part = fo.TERMS[name](model, x[b : b + size].copy(), v[b : b + size].copy())
+        np.testing.assert_array_equal(part, full[b : b + size])
 
 
 # --- conservative terms: force = -grad energy ---------------------------------------------------------
