@@ -115,14 +115,19 @@ def _stable(name: str, h: float, mode: TopMode) -> bool:
 
 
 def stable_dt(model: Model, integrator: str, mode: TopMode | None = None) -> float:
-    """Largest stable step of ``integrator`` for ``model``'s top mode, s (``inf`` if unbounded)."""
+    """Largest stable step of ``integrator`` for ``model``'s top mode, s (``inf`` if unbounded).
+
+    0 when no step of at least ``1e-5 / max(omega, c)`` is stable (undamped explicit Euler: none is).
+    """
     mode = top_mode(model) if mode is None else mode
     rate = max(mode.omega, mode.damping_rate)
     if rate == 0.0 or amplification(integrator, 1.0, 1.0, 0.0) is None:
         return math.inf
-    lo = 1e-9 / rate
+    # Probe far enough from h = 0 that growth is resolvable: undamped explicit Euler exceeds 1 by
+    # (h omega)^2 / 2 = 5e-11 here, above the round-off tolerance of _stable (at 1e-9 it was 5e-19).
+    lo = 1e-5 / rate
     if not _stable(integrator, lo, mode):
-        return 0.0  # undamped explicit Euler: unstable at every step
+        return 0.0  # unstable at every step that matters, e.g. undamped explicit Euler
     hi = lo
     while _stable(integrator, hi, mode):
         hi *= 2.0
