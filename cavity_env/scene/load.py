@@ -59,6 +59,8 @@ def load_scene(
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: not valid TOML: {err}") from err
+    except UnicodeDecodeError as err:  # TOML is UTF-8 by definition; tomllib lets this escape
+        raise SceneError(f"{path}: not valid TOML: not UTF-8 text ({err})") from err
     return parse_scene(data, source=str(path), overrides=overrides)
 
 
