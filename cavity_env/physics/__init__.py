@@ -3,6 +3,7 @@
 Pure functions over batched arrays ``(B, N, 3)``; no RNG, I/O or Gymnasium in here.
 """
 
+from cavity_env.physics import adaptive, implicit  # noqa: F401  (registers adaptive_rk, implicit_euler)
 from cavity_env.physics.diagnostics import (
     enclosed_volume,
     kinetic_energy,

@@ -42,7 +42,7 @@ def finite_difference(model: Model, x: np.ndarray, v: np.ndarray, wrt: str, h: f
 
 def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     """Frobenius relative error, with an absolute floor for identically zero Jacobians."""
-    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12))
+    return float(np.linalg.norm(a - b)) / max(float(np.linalg.norm(b)), 1e-12)
 
 
 @pytest.mark.parametrize("which", sorted(ONLY))
