@@ -12,7 +12,13 @@ from typing import Any
 import numpy as np
 
 from cavity_env.physics.forces import acceleration
-from cavity_env.physics.integrators import DEFAULT_INTEGRATOR, INTEGRATORS, Dynamics, make_integrator
+from cavity_env.physics.integrators import (
+    DEFAULT_INTEGRATOR,
+    INTEGRATORS,
+    Dynamics,
+    Integrator,
+    make_integrator,
+)
 from cavity_env.physics.model import FloatArray, Model, State
 
 BACKENDS = ("auto", "numpy", "numba")
@@ -53,19 +59,21 @@ def step(
     dt: float = 1e-3,
     *,
     substeps: int = 1,
-    integrator: str = DEFAULT_INTEGRATOR,
+    integrator: str | Integrator = DEFAULT_INTEGRATOR,
     backend: str = "auto",
     options: dict[str, Any] | None = None,
 ) -> State:
     """Advance ``state`` by ``substeps`` steps of ``dt`` s with external forces ``f_ext`` (B, N, 3) N.
 
-    Returns a new :class:`State`; the input is not modified.
+    ``integrator`` is a registry name or an integrator instance from :func:`make_integrator` (an
+    instance runs on the NumPy backend and keeps its own memory across calls, e.g. the adaptive step
+    size and its statistics). Returns a new :class:`State`; the input is not modified.
     """
     if substeps < 1:
         raise ValueError(f"substeps: {substeps} must be >= 1")
     if not dt > 0.0:
         raise ValueError(f"dt: {dt!r} must be > 0")
-    which = resolve_backend(integrator, backend)
+    which = resolve_backend(integrator, backend) if isinstance(integrator, str) else "numpy"
     dtype = model.float_dtype
     x = np.array(state.x, dtype=dtype, order="C", copy=True)
     v = np.array(state.v, dtype=dtype, order="C", copy=True)
@@ -73,9 +81,14 @@ def step(
     if which == "numba":
         from cavity_env.physics import kernels
 
-        kernels.advance(model, x, v, f, float(dt), int(substeps), integrator)
+        kernels.advance(model, x, v, f, float(dt), int(substeps), str(integrator))
         return State(x=x, v=v)
-    advance = make_integrator(integrator, **(options or {}))
+    if isinstance(integrator, str):
+        advance = make_integrator(integrator, **(options or {}))
+    elif options:
+        raise ValueError("options: pass them to make_integrator when giving an integrator instance")
+    else:
+        advance = integrator
     dyn = model_dynamics(model, f)
     for _ in range(substeps):
         x, v = advance(dyn, x, v, float(dt))
