@@ -1,0 +1,53 @@
+"""Experiments over the physics and scene layers: the paper's press-release test and its studies.
+
+Pure computation returning dataclasses; figures live in :mod:`cavity_env.experiments.plots` (matplotlib,
+imported only when drawing), tables and files in :mod:`cavity_env.experiments.report`.
+"""
+
+from cavity_env.experiments.press_release import (
+    PLAIN,
+    RECOVERY_THRESHOLD,
+    SHAPE_PRESERVING,
+    VARIANTS,
+    PressReleaseResult,
+    PressSetup,
+    Summary,
+    Trace,
+    press_setup,
+    recovery_time,
+    run_model,
+    run_press_release,
+    summarize,
+)
+from cavity_env.experiments.studies import (
+    CriticalForce,
+    IntegratorStudy,
+    SweepResult,
+    bisect_critical,
+    force_sweep,
+    integrator_study,
+    registered_integrators,
+)
+
+__all__ = [
+    "PLAIN",
+    "RECOVERY_THRESHOLD",
+    "SHAPE_PRESERVING",
+    "VARIANTS",
+    "CriticalForce",
+    "IntegratorStudy",
+    "PressReleaseResult",
+    "PressSetup",
+    "Summary",
+    "SweepResult",
+    "Trace",
+    "bisect_critical",
+    "force_sweep",
+    "integrator_study",
+    "press_setup",
+    "recovery_time",
+    "registered_integrators",
+    "run_model",
+    "run_press_release",
+    "summarize",
+]

@@ -1,0 +1,404 @@
+"""The paper's experiment: press a supported cavity over a patch for ``press_s``, release, watch it recover.
+
+Both models run on the same scene: ``"shape_preserving"`` (the scene's terms with the eq. 3 springs on)
+and ``"plain"`` (the same terms with them off). :func:`run_press_release` returns their time series
+(:class:`Trace`) and summary figures (:class:`Summary`). Pure computation: no plotting, no files;
+progress goes through an optional ``log`` callback.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from cavity_env.mesh import cap_vertices
+from cavity_env.physics import (
+    Model,
+    State,
+    kinetic_energy,
+    momentum,
+    potential_energy,
+    shape_error,
+    step,
+    unstable_mask,
+    volume_ratio,
+)
+from cavity_env.physics.model import FloatArray, IntArray
+from cavity_env.physics.simulate import resolve_backend
+from cavity_env.scene import BuiltScene, Scene, build_scene, load_scene
+
+PLAIN = "plain"
+SHAPE_PRESERVING = "shape_preserving"
+VARIANTS = (PLAIN, SHAPE_PRESERVING)
+"""The two models of the paper's figure 2: (a) without and (b) with shape-preserving springs."""
+
+RECOVERY_THRESHOLD = 0.01
+"""Shape error (fraction of the bounding radius) under which a model counts as recovered."""
+
+STEADY_WINDOW_S = 0.5
+"""Window at the end of the press over which the dent's steadiness is measured, s."""
+
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True, eq=False)
+class PressSetup:
+    """Everything one press-release run needs, derived from a scene."""
+
+    name: str
+    """Scene name."""
+    model: Model
+    """The scene's model (its own terms; :meth:`model_for` toggles the shape springs)."""
+    patch: IntArray
+    """Free vertices under the press, (P,), int64."""
+    direction: FloatArray
+    """Unit press direction, (3,)."""
+    force_n: float
+    """Total press force, spread evenly over the patch vertices, N."""
+    press_s: float
+    duration_s: float
+    dt_s: float
+    record_every_s: float
+    integrator: str
+    backend: str
+    """The backend that runs ("numpy" until the fast kernel exists, else the scene's)."""
+    options: Mapping[str, Any]
+    """Integrator options from the scene."""
+
+    @property
+    def press_steps(self) -> int:
+        """Steps with the force on."""
+        return max(1, round(self.press_s / self.dt_s))
+
+    @property
+    def total_steps(self) -> int:
+        """Steps of the whole run."""
+        return max(self.press_steps + 1, round(self.duration_s / self.dt_s))
+
+    @property
+    def record_steps(self) -> int:
+        """Steps between two samples of the time series."""
+        return max(1, round(self.record_every_s / self.dt_s))
+
+    @property
+    def release_s(self) -> float:
+        """Time of release as simulated (a whole number of steps), s."""
+        return self.press_steps * self.dt_s
+
+    def f_ext(self) -> FloatArray:
+        """Press forces (1, N, 3), N: ``force_n / P`` along ``direction`` on each patch vertex."""
+        f = np.zeros((1, self.model.n_vertices, 3), dtype=self.model.float_dtype)
+        f[0, self.patch] = self.force_n / len(self.patch) * self.direction
+        return f
+
+    def model_for(self, variant: str) -> Model:
+        """The model of ``variant``: the scene's terms with the shape-preserving springs on or off."""
+        if variant not in VARIANTS:
+            raise ValueError(f"variant {variant!r} is not one of {list(VARIANTS)}")
+        return self.model.replace(terms=replace(self.model.terms, shape_springs=variant == SHAPE_PRESERVING))
+
+
+def _backend(requested: str, integrator: str) -> str:
+    """The backend that will run: the scene's, resolved; "numpy" where the fast kernel module is absent."""
+    if requested != "numpy" and importlib.util.find_spec("cavity_env.physics.kernels") is None:
+        if requested == "numba":
+            raise ValueError("backend 'numba' requested but cavity_env.physics.kernels is not available")
+        return "numpy"
+    return resolve_backend(integrator, requested)
+
+
+def press_setup(built: BuiltScene, backend: str | None = None) -> PressSetup:
+    """The run set-up of a built scene with a ``[press]`` table."""
+    scene = built.scene
+    press = scene.press
+    if press is None:
+        raise ValueError(f"{scene.source}: the press-release experiment needs a [press] table")
+    if built.model.ks_shape <= 0.0:
+        raise ValueError(f"{scene.source}: [material] ks_shape = 0: both models would be the plain one")
+    cap = cap_vertices(built.mesh, press.patch_direction, press.patch_fraction)
+    # A pinned vertex cannot move, so force put on it would silently vanish: press the free ones only.
+    patch = cap[~built.model.pinned[cap]]
+    if patch.size == 0:
+        raise ValueError(f"{scene.source}: [press] the patch has no free vertex (all pinned)")
+    direction = np.asarray(press.direction, dtype=np.float64)
+    sim = scene.simulation
+    return PressSetup(
+        name=scene.name,
+        model=built.model,
+        patch=patch.astype(np.int64),
+        direction=direction / np.linalg.norm(direction),
+        force_n=press.force_n,
+        press_s=press.press_s,
+        duration_s=press.duration_s,
+        dt_s=sim.dt_s,
+        record_every_s=press.record_every_s,
+        integrator=sim.integrator,
+        backend=_backend(sim.backend if backend is None else backend, sim.integrator),
+        options=dict(sim.options),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """Time series of one model through press and release; NaN after a divergence."""
+
+    variant: str
+    t_s: FloatArray
+    """Sample times, (T,), s."""
+    shape_error: FloatArray
+    """RMS displacement from rest over the bounding radius, (T,)."""
+    volume_ratio: FloatArray
+    """Enclosed volume over rest volume, (T,)."""
+    dent_depth_m: FloatArray
+    """Mean displacement of the patch vertices along the press direction, (T,), m."""
+    kinetic_energy_j: FloatArray
+    """(T,), J."""
+    potential_energy_j: FloatArray
+    """Elastic energy of the terms that are on, (T,), J."""
+    momentum_kg_m_s: FloatArray
+    """Linear momentum, (T, 3), kg m/s."""
+    snapshot_t_s: FloatArray
+    """Times of the stored shapes, (S,), s."""
+    snapshots_m: FloatArray
+    """Vertex positions at ``snapshot_t_s``, (S, N, 3), m."""
+    unstable_at_s: float | None
+    """First sample time at which the divergence guard fired, s (None if stable)."""
+    wall_s: float
+    """Wall-clock time of the run, s."""
+    positions_m: FloatArray | None = None
+    """Vertex positions at every sample, (T, N, 3), m (only when asked for)."""
+
+    @property
+    def energy_j(self) -> FloatArray:
+        """Kinetic plus potential energy, (T,), J."""
+        return self.kinetic_energy_j + self.potential_energy_j
+
+    @property
+    def stable(self) -> bool:
+        """True if the run never diverged."""
+        return self.unstable_at_s is None
+
+
+def default_snapshot_times(press_s: float, duration_s: float) -> tuple[float, ...]:
+    """Rest, end of press, and a time series after release (the paper's figure 2)."""
+    after = (0.05, 0.25, 1.0)
+    return (0.0, press_s, *(press_s + a for a in after if press_s + a < duration_s), duration_s)
+
+
+def _sample_steps(setup: PressSetup, snapshot_t_s: Sequence[float]) -> tuple[list[int], set[int]]:
+    """Step indices to sample (multiples of record_steps, release, snapshots) and the snapshot steps."""
+    n = setup.total_steps
+    snaps = {min(n, max(0, round(t / setup.dt_s))) for t in snapshot_t_s}
+    steps = set(range(0, n + 1, setup.record_steps)) | {setup.press_steps, n} | snaps
+    return sorted(steps), snaps
+
+
+def run_model(
+    setup: PressSetup,
+    variant: str,
+    *,
+    snapshot_t_s: Sequence[float] | None = None,
+    keep_positions: bool = False,
+    log: Log | None = None,
+) -> Trace:
+    """Simulate one model through press and release; stops at the first divergence."""
+    model = setup.model_for(variant)
+    snapshot_t_s = (
+        default_snapshot_times(setup.press_s, setup.duration_s) if snapshot_t_s is None else snapshot_t_s
+    )
+    steps, snap_steps = _sample_steps(setup, snapshot_t_s)
+    f_press = setup.f_ext()
+    rest = model.rest_positions
+    n_samples = len(steps)
+    cols = {k: np.full(n_samples, np.nan) for k in ("se", "vr", "dent", "ke", "pe")}
+    mom = np.full((n_samples, 3), np.nan)
+    positions = np.full((n_samples, model.n_vertices, 3), np.nan) if keep_positions else None
+    snaps_t: list[float] = []
+    snaps_x: list[FloatArray] = []
+    state: State = model.state()
+    unstable_at: float | None = None
+    done = 0
+    started = time.perf_counter()
+    for k, target in enumerate(steps):
+        if target > done:
+            # The press ends exactly at a sample (press_steps is one), so a chunk never straddles it.
+            f = f_press if done < setup.press_steps else None
+            state = step(
+                model,
+                state,
+                f,
+                setup.dt_s,
+                substeps=target - done,
+                integrator=setup.integrator,
+                backend=setup.backend,
+                options=dict(setup.options),
+            )
+            done = target
+        x, v = state.x, state.v
+        if bool(unstable_mask(model, x, v)[0]):
+            unstable_at = target * setup.dt_s
+            break
+        cols["se"][k] = shape_error(model, x)[0]
+        cols["vr"][k] = volume_ratio(model, x)[0]
+        cols["dent"][k] = float(np.mean((x[0, setup.patch] - rest[setup.patch]) @ setup.direction))
+        cols["ke"][k] = kinetic_energy(model, v)[0]
+        cols["pe"][k] = potential_energy(model, x)[0]
+        mom[k] = momentum(model, v)[0]
+        if positions is not None:
+            positions[k] = x[0]
+        if target in snap_steps:
+            snaps_t.append(target * setup.dt_s)
+            snaps_x.append(np.array(x[0], dtype=np.float64))
+    wall = time.perf_counter() - started
+    if log is not None:
+        status = "stable" if unstable_at is None else f"DIVERGED at t = {unstable_at:.3f} s"
+        log(
+            f"{setup.name} {variant:16s} {setup.integrator} dt={setup.dt_s * 1e3:g} ms"
+            f" F={setup.force_n:g} N: {wall:.2f} s wall, {status}"
+        )
+    return Trace(
+        variant=variant,
+        t_s=np.asarray(steps, dtype=np.float64) * setup.dt_s,
+        shape_error=cols["se"],
+        volume_ratio=cols["vr"],
+        dent_depth_m=cols["dent"],
+        kinetic_energy_j=cols["ke"],
+        potential_energy_j=cols["pe"],
+        momentum_kg_m_s=mom,
+        snapshot_t_s=np.asarray(snaps_t, dtype=np.float64),
+        snapshots_m=np.asarray(snaps_x, dtype=np.float64).reshape(-1, model.n_vertices, 3),
+        unstable_at_s=unstable_at,
+        wall_s=wall,
+        positions_m=positions,
+    )
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The summary figures of one model (``None`` where a figure was not reached)."""
+
+    dent_depth_end_of_press_m: float | None
+    """Dent depth at release, m."""
+    dent_change_last_0_5s: float | None
+    """Relative change of the dent depth over the last 0.5 s of the press (steadiness)."""
+    shape_error_end_of_press: float | None
+    """Shape error at release."""
+    residual_shape_error_1s: float | None
+    """Shape error 1 s after release."""
+    residual_shape_error_4s: float | None
+    """Shape error 4 s after release (None if the run is shorter)."""
+    final_shape_error: float | None
+    """Shape error at the end of the run."""
+    max_shape_error: float | None
+    """Largest shape error of the run."""
+    min_volume_ratio: float | None
+    """Smallest enclosed volume over rest volume (negative: turned inside out)."""
+    recovery_time_s: float | None
+    """Seconds after release until the shape error falls, and stays, under 1 % (None if never)."""
+    stable: bool
+    """No divergence (finite, bounded strain and displacement) during the run."""
+    unstable_at_s: float | None
+    """Time of the divergence, s (None if stable)."""
+    wall_s: float
+    """Wall-clock time of the run, s."""
+
+
+def _at(trace: Trace, t: float) -> float | None:
+    """The shape error at time ``t`` (linear between samples); None outside the run or after a divergence."""
+    if t > trace.t_s[-1] + 1e-9:
+        return None
+    value = float(np.interp(t, trace.t_s, trace.shape_error))
+    return value if math.isfinite(value) else None
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def recovery_time(t_s: FloatArray, error: FloatArray, release_s: float, threshold: float) -> float | None:
+    """Seconds after ``release_s`` until ``error`` falls under ``threshold`` for good (None if never)."""
+    after = t_s >= release_s - 1e-12
+    t, e = t_s[after], error[after]
+    if e.size == 0 or not np.all(np.isfinite(e)) or e[-1] >= threshold:
+        return None
+    above = np.flatnonzero(e >= threshold)
+    if above.size == 0:
+        return 0.0
+    i = int(above[-1])
+    # Linear crossing between the last sample above and the first below: the sampling is coarse.
+    frac = (e[i] - threshold) / (e[i] - e[i + 1])
+    return float(t[i] + frac * (t[i + 1] - t[i]) - release_s)
+
+
+def summarize(trace: Trace, setup: PressSetup) -> Summary:
+    """The summary figures of one trace."""
+    release = setup.release_s
+    t = trace.t_s
+    dent_end = float(np.interp(release, t, trace.dent_depth_m))
+    dent_before = float(np.interp(release - STEADY_WINDOW_S, t, trace.dent_depth_m))
+    change = abs(dent_end - dent_before) / abs(dent_end) if dent_end != 0.0 else math.nan
+    with np.errstate(invalid="ignore"):
+        max_se = float(np.nanmax(trace.shape_error)) if np.any(np.isfinite(trace.shape_error)) else math.nan
+        min_vr = float(np.nanmin(trace.volume_ratio)) if np.any(np.isfinite(trace.volume_ratio)) else math.nan
+    return Summary(
+        dent_depth_end_of_press_m=_finite(dent_end),
+        dent_change_last_0_5s=_finite(change) if release >= STEADY_WINDOW_S else None,
+        shape_error_end_of_press=_at(trace, release),
+        residual_shape_error_1s=_at(trace, release + 1.0),
+        residual_shape_error_4s=_at(trace, release + 4.0),
+        final_shape_error=_finite(float(trace.shape_error[-1])),
+        max_shape_error=_finite(max_se),
+        min_volume_ratio=_finite(min_vr),
+        recovery_time_s=recovery_time(t, trace.shape_error, release, RECOVERY_THRESHOLD),
+        stable=trace.stable,
+        unstable_at_s=trace.unstable_at_s,
+        wall_s=trace.wall_s,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class PressReleaseResult:
+    """Both models through the same press and release."""
+
+    setup: PressSetup
+    traces: dict[str, Trace]
+    """By variant name (:data:`VARIANTS`)."""
+    summaries: dict[str, Summary]
+    """By variant name."""
+
+
+def run_press_release(
+    scene: Scene | BuiltScene | str,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    variants: Sequence[str] = VARIANTS,
+    backend: str | None = None,
+    keep_positions: bool = False,
+    log: Log | None = None,
+) -> PressReleaseResult:
+    """Run the experiment on a scene (name, path, Scene or BuiltScene) for each of ``variants``."""
+    if isinstance(scene, BuiltScene):
+        if overrides:
+            raise ValueError("overrides need a scene name, path or Scene, not a BuiltScene")
+        built = scene
+    else:
+        loaded = load_scene(scene, overrides) if isinstance(scene, str) else scene
+        built = build_scene(loaded)
+    setup = press_setup(built, backend)
+    traces = {v: run_model(setup, v, keep_positions=keep_positions, log=log) for v in variants}
+    return PressReleaseResult(
+        setup=setup, traces=traces, summaries={v: summarize(tr, setup) for v, tr in traces.items()}
+    )
+
+
+def summary_dict(summary: Summary) -> dict[str, Any]:
+    """A JSON-ready dict of a summary (None stays None)."""
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in vars(summary).items()
+    }
