@@ -7,12 +7,16 @@ loader refuses unknown keys, wrong types, non-finite numbers and out-of-range va
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
+import itertools
 import math
+import textwrap
 import types
 import typing
 from collections.abc import Mapping
-from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+from typing import Any, Literal, NamedTuple, TypeVar, get_args, get_origin, get_type_hints
 
 T = TypeVar("T")
 
@@ -143,12 +147,9 @@ def from_dict(cls: type[T], data: Mapping[str, Any], *, source: str, table: str 
     for name, value in data.items():
         hint = hints[name]
         sub = f"{table}.{name}" if table else name
-        if dataclasses.is_dataclass(hint):
-            kwargs[name] = from_dict(typing.cast(type, hint), value, source=source, table=sub)
-            continue
-        opt = [a for a in get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
-        if opt:
-            kwargs[name] = from_dict(opt[0], value, source=source, table=sub)
+        sub_table = table_class(hint)
+        if sub_table is not None:
+            kwargs[name] = from_dict(sub_table, value, source=source, table=sub)
             continue
         kwargs[name] = _convert(value, hint, fields[name].metadata, _where(source, table, name))
     return cls(**kwargs)
@@ -175,14 +176,96 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
 
-def field_docs(cls: type) -> list[tuple[str, str, str, Any, str]]:
-    """(key, unit, allowed range, default, doc) for every field of a spec dataclass (for the docs)."""
+class FieldDoc(NamedTuple):
+    """One key of a scene table as the generated docs show it."""
+
+    key: str
+    type: str
+    unit: str
+    default: Any
+    allowed: str
+    doc: str
+
+
+def table_class(hint: Any) -> type | None:
+    """The dataclass of a sub-table field (``X`` or ``X | None``), or None for a value field."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return hint
+    tables = [a for a in get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
+    return tables[0] if tables else None
+
+
+def type_name(hint: Any) -> str:
+    """The TOML type of a field in words, e.g. ``"[float, float, float]"``."""
+    origin = get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return type_name(next(a for a in get_args(hint) if a is not type(None)))
+    if origin is Literal:
+        return "string" if all(isinstance(a, str) for a in get_args(hint)) else "choice"
+    if origin is tuple:
+        targs = get_args(hint)
+        if len(targs) == 2 and targs[1] is Ellipsis:
+            return f"[{type_name(targs[0])}, ...]"
+        return "[" + ", ".join(type_name(a) for a in targs) + "]"
+    if origin is dict or hint is dict:
+        return "table"
+    return {bool: "bool", int: "int", float: "float", str: "string"}.get(hint, str(hint))
+
+
+def describe_allowed(hint: Any, meta: Mapping[str, Any]) -> str:
+    """The allowed values of a field in words: Literal choices, booleans, or its range."""
+    origin = get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return describe_allowed(next(a for a in get_args(hint) if a is not type(None)), meta)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(hint))
+    if hint is bool:
+        return "true or false"
+    if origin is dict or hint is dict:
+        return "a table"
+    described = describe_range(meta)
+    # a tuple's metadata range is checked on each element (see _convert)
+    return f"each {described}" if origin is tuple and described != "any" else described
+
+
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings (a string right after ``name: type = ...``) of a dataclass without metadata."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, after in itertools.pairwise(body):
+        doc = (
+            after.value.value
+            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+            else None
+        )
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(doc, str):
+            docs[node.target.id] = " ".join(doc.split())
+    return docs
+
+
+def field_docs(cls: type) -> list[FieldDoc]:
+    """Key, type, unit, default, allowed values and doc of each value field of a spec dataclass."""
     rows = []
     hints = get_type_hints(cls)
+    attribute_docs = _attribute_docs(cls)  # physics' Terms documents its fields this way
     for f in dataclasses.fields(cls):
-        if dataclasses.is_dataclass(hints[f.name]):
+        hint, meta = hints[f.name], f.metadata
+        if table_class(hint) is not None or meta.get("set_by_loader"):
             continue
-        meta = f.metadata
-        default = f.default if f.default is not dataclasses.MISSING else None
-        rows.append((f.name, meta.get("unit", ""), describe_range(meta), default, meta.get("doc", "")))
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = None
+        doc = meta.get("doc") or attribute_docs.get(f.name, "")
+        rows.append(
+            FieldDoc(
+                f.name, type_name(hint), meta.get("unit", ""), default, describe_allowed(hint, meta), doc
+            )
+        )
     return rows

@@ -108,9 +108,15 @@ class ProbeSpec:
     )
     placement: Literal["fixed", "sampled"] = spec("sampled", doc="Probe sites fixed or sampled per episode.")
     directions: tuple[Vec3, ...] = spec((), doc="Fixed sites: directions from the centroid (one per probe).")
-    region_direction: Vec3 = spec((0.0, 0.0, 1.0), doc="Sampled sites: centre direction of the region.")
+    region_direction: Vec3 = spec(
+        (0.0, 0.0, 1.0), doc="Sampled sites: vertices whose rest outward normal is near this direction."
+    )
     region_angle_deg: float = spec(
-        60.0, doc="Sampled sites: half-angle of the region.", unit="deg", gt=0.0, le=180.0
+        60.0,
+        doc="Sampled sites: largest angle between a site's rest normal and region_direction.",
+        unit="deg",
+        gt=0.0,
+        le=180.0,
     )
 
 
@@ -125,6 +131,14 @@ class GoalSpec:
     settle_time_s: float = spec(1.0, doc="Simulated time to settle a sampled goal force.", unit="s", gt=0.0)
     success_threshold_m: float = spec(
         0.002, doc="Success when the RMS marker error is below this.", unit="m", gt=0.0
+    )
+    displacement_scale_m: float = spec(
+        0.0,
+        doc="Length dividing marker displacements in observations and goals (order-1 scaling);"
+        " 0 = 0.1 x the bounding radius.",
+        unit="m",
+        ge=0.0,
+        le=1e3,
     )
 
 
