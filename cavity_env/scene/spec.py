@@ -77,7 +77,7 @@ class SimulationSpec:
     backend: Literal["auto", "numpy", "numba"] = spec("auto", doc="Force/integrator implementation.")
     dtype: Literal["float64", "float32"] = spec("float64", doc="Floating-point precision.")
     allow_unstable_dt: bool = spec(
-        False, doc="Accept a dt_s beyond the integrator's stable-step estimate (else refused at load)."
+        False, doc="Accept a dt_s beyond the integrator's stable-step estimate (else build_scene refuses it)."
     )
     gravity_m_s2: Vec3 = spec((0.0, 0.0, -9.81), doc="Gravity (used when terms.gravity).", unit="m/s^2")
     options: dict[str, Any] = field(
