@@ -164,6 +164,15 @@ def test_damped_explicit_euler_step_is_c_over_omega_squared() -> None:
     assert stable_dt(model, "explicit_euler") == pytest.approx(mode.damping_rate / mode.omega**2, rel=1e-9)
 
 
+@pytest.mark.parametrize("params", [{}, {"kd": 0.2, "gamma": 0.0}], ids=["default", "heavy-kd"])
+def test_damped_semi_implicit_euler_step_closed_form(params: dict[str, float]) -> None:
+    """Semi-implicit Euler on a damped mode is stable up to h^2 omega^2 + 2 h c = 4 (Jury condition)."""
+    mode = top_mode(sphere_model(1, **params))
+    c, omega = mode.damping_rate, mode.omega
+    expected = (math.sqrt(c * c + 4.0 * omega * omega) - c) / omega**2
+    assert stable_dt(sphere_model(1, **params), "semi_implicit_euler") == pytest.approx(expected, rel=1e-9)
+
+
 def test_stable_step_ordering_with_light_damping() -> None:
     """With light damping RK4 allows the largest step, then semi-implicit Euler, then explicit Euler."""
     model = sphere_model(1, kd=0.01, gamma=0.005)
@@ -172,10 +181,16 @@ def test_stable_step_ordering_with_light_damping() -> None:
     assert h["rk4"] > h["semi_implicit_euler"] > h["explicit_euler"] > 0.0
 
 
+DAMPING = {"undamped": UNDAMPED, "default": {}, "heavy-kd": {"kd": 0.2, "gamma": 0.0}}
+
+
+@pytest.mark.parametrize("damping", list(DAMPING))
 @pytest.mark.parametrize("integrator", ["semi_implicit_euler", "rk4"])
-def test_stable_dt_separates_bounded_from_growing_runs(integrator: str, rng: np.random.Generator) -> None:
-    """Undamped, a 1e-6 R perturbation stays bounded at 0.97 stable_dt and grows 1000x at 1.03 stable_dt."""
-    model = sphere_model(1, **UNDAMPED)
+def test_stable_dt_separates_bounded_from_growing_runs(
+    integrator: str, damping: str, rng: np.random.Generator
+) -> None:
+    """A 1e-6 R perturbation stays bounded at 0.97 stable_dt and grows 1000x at 1.03 stable_dt."""
+    model = sphere_model(1, **DAMPING[damping])
     h = stable_dt(model, integrator)
     x0 = model.rest_positions + 1e-6 * model.bounding_radius * rng.standard_normal((1, model.n_vertices, 3))
     start = float(dg.shape_error(model, x0)[0])
