@@ -1,1 +1,20 @@
-"""envs layer."""
+"""Envs layer: the reach task's batched core, the Gymnasium env and rendering (imported lazily)."""
+
+from cavity_env.envs.core import Batch, check_action, new_batch, reset, step_batch
+from cavity_env.envs.reach import CavityReachEnv, load_task, make_reach_env
+from cavity_env.envs.task import REWARD_TERMS, Task, compute_reward, observation_layout
+
+__all__ = [
+    "REWARD_TERMS",
+    "Batch",
+    "CavityReachEnv",
+    "Task",
+    "check_action",
+    "compute_reward",
+    "load_task",
+    "make_reach_env",
+    "new_batch",
+    "observation_layout",
+    "reset",
+    "step_batch",
+]

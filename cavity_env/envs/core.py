@@ -1,0 +1,244 @@
+"""The batched functional core of the reach task: reset and step B environments at once.
+
+One implementation of the whole task - probe sites, goal sampling, action checks, the physics
+step, observation, reward terms, termination - over a :class:`Batch` of B envs that share one
+:class:`~cavity_env.envs.task.Task`. :class:`~cavity_env.envs.reach.CavityReachEnv` is B = 1 of
+it; the native vector env runs it at B = num_envs. Randomness comes only from the generators the
+caller hands in, one per env, so env ``b`` of a batch sees exactly what a single env with the same
+generator sees.
+
+Divergence is an outcome: a step whose new state the guard flags (or whose observation would be
+non-finite or out of bounds) is not committed. That env keeps its last finite state and
+observation, reports ``unstable``, and is terminated with a bounded penalty.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cavity_env.envs import goals, probes
+from cavity_env.envs import task as T
+from cavity_env.envs.task import BoolArray, Task
+from cavity_env.physics import shape_error, step, unstable_mask, volume_ratio
+from cavity_env.physics.model import FloatArray, IntArray, State
+
+INFO_KEYS = (
+    *(f"reward_{name}" for name in T.REWARD_TERMS),
+    "is_success",
+    "goal_error_m",
+    "shape_error",
+    "volume_ratio",
+    "unstable",
+    "action_clipped",
+    "action_effort",
+    "hold_count",
+)
+"""Keys of the per-step info arrays (each (B,)); a reset info holds the diagnostic ones."""
+
+RESET_INFO_KEYS = ("is_success", "goal_error_m", "shape_error", "volume_ratio", "unstable")
+
+
+@dataclass
+class Batch:
+    """Mutable state of B envs; every array has the env axis first."""
+
+    physics: State
+    """Node positions and velocities, (B, N, 3), m and m/s."""
+    sites: IntArray
+    """Probe site vertices, (B, K), int64."""
+    frames: FloatArray
+    """Contact frames (n, t1, t2) of the sites, (B, K, 3, 3)."""
+    weights: FloatArray
+    """Force share of every vertex for each probe, (B, K, N); rows sum to 1."""
+    forces: FloatArray
+    """Probe forces applied in the last step, world frame, (B, K, 3), N."""
+    goal_action: FloatArray
+    """The admissible action that produced each goal, (B, K * P) (what an oracle would hold)."""
+    desired: NDArray[np.float32]
+    """Scaled goal marker displacements, (B, 3 M), float32."""
+    obs: NDArray[np.float32]
+    """Last finite ``observation`` vectors, (B, 6 M + 9 K), float32."""
+    achieved: NDArray[np.float32]
+    """Last finite scaled marker displacements, (B, 3 M), float32."""
+    hold: IntArray
+    """Consecutive successful steps, (B,), int64."""
+    unstable: BoolArray
+    """Env diverged since its last reset, (B,)."""
+
+    @property
+    def size(self) -> int:
+        """Number of envs B."""
+        return int(self.sites.shape[0])
+
+
+def new_batch(task: Task, size: int) -> Batch:
+    """B envs at rest with placeholder sites and zero goals; call :func:`reset` before stepping."""
+    if size < 1:
+        raise ValueError(f"batch size: {size} must be >= 1")
+    k, n = task.n_probes, task.model.n_vertices
+    sites = np.broadcast_to(task.candidates[:k], (size, k)).copy()
+    batch = Batch(
+        physics=task.model.state(size),
+        sites=sites,
+        frames=probes.contact_frames(task.normals, sites),
+        weights=probes.patch_weights(task.model, sites, task.scene.probes.patch_radius_m),
+        forces=np.zeros((size, k, 3)),
+        goal_action=np.zeros((size, task.action_dim)),
+        desired=np.zeros((size, task.goal_dim), dtype=np.float32),
+        obs=np.zeros((size, task.obs_dim), dtype=np.float32),
+        achieved=np.zeros((size, task.goal_dim), dtype=np.float32),
+        hold=np.zeros(size, dtype=np.int64),
+        unstable=np.zeros(size, dtype=bool),
+    )
+    assert batch.weights.shape == (size, k, n)
+    return batch
+
+
+def check_action(task: Task, action: Any, batch: int | None = None) -> tuple[FloatArray, BoolArray]:
+    """Validate actions and clip them to [-1, 1]: ``(clipped (B, K * P) float64, clipped_flag (B,))``.
+
+    ``batch=None`` expects one action of shape (K * P,); an int B expects (B, K * P). A wrong shape,
+    a non-numeric dtype or a non-finite element raises ``ValueError`` naming it; nothing is
+    changed, so the next valid step works.
+    """
+    dim = task.action_dim
+    expected = (dim,) if batch is None else (batch, dim)
+    arr = np.asarray(action)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(
+            f"action: dtype {arr.dtype} is not a real number type; expected float32 (the action space)"
+            " or another float/int type"
+        )
+    if arr.shape != expected:
+        raise ValueError(
+            f"action: shape {arr.shape}, expected {expected} ({task.n_probes} probes x"
+            f" {task.components} components)"
+        )
+    values = arr.astype(np.float64).reshape(-1, dim)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        b, i = (int(j) for j in np.argwhere(bad)[0])
+        where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
+        raise ValueError(
+            f"{where} ({probes.component_name(task.scene.probes, i)}) = {values[b, i]!r}: must be finite"
+        )
+    clipped = np.clip(values, -1.0, 1.0)
+    return clipped, np.any(clipped != values, axis=1)
+
+
+def _diagnostics(task: Task, batch: Batch, envs: IntArray) -> dict[str, NDArray[Any]]:
+    x = batch.physics.x[envs]
+    return {
+        "shape_error": shape_error(task.model, x),
+        "volume_ratio": volume_ratio(task.model, x),
+    }
+
+
+def reset(
+    task: Task, batch: Batch, envs: Sequence[int], rngs: Sequence[np.random.Generator]
+) -> dict[str, Any]:
+    """Start new episodes for ``envs`` (indices into the batch), env ``envs[i]`` drawing from ``rngs[i]``.
+
+    Per env: sample probe sites, then an admissible goal action, in that order; then all goals
+    settle in one batched simulation. Returns the reset info arrays, each (len(envs),).
+    """
+    idx = np.asarray(envs, dtype=np.int64).reshape(-1)
+    if len(rngs) != idx.size:
+        raise ValueError(f"reset: {len(rngs)} generators for {idx.size} envs")
+    scene, model = task.scene, task.model
+    rest = model.rest_positions.astype(np.float64)
+    sites = np.stack([probes.sample_sites(r, task.candidates, rest, scene.probes) for r in rngs])
+    goal_action = np.stack(
+        [goals.sample_goal_action(r, scene.goal, scene.probes, task.components) for r in rngs]
+    )
+    frames = probes.contact_frames(task.normals, sites)
+    weights = probes.patch_weights(model, sites, scene.probes.patch_radius_m)
+    goal_forces = probes.action_to_forces(scene.probes, frames, goal_action)
+    f_ext = probes.vertex_forces(weights, goal_forces)
+    settled = goals.settle(model, scene.simulation, f_ext, task.settle_steps, scene.source)
+    desired = T.achieved_goal(task, settled.x).astype(np.float32)
+    if not T.in_bounds(desired).all():
+        raise RuntimeError(
+            f"{scene.source}: a settled goal exceeds the observation bound {T.OBS_LIMIT:g}; raise [goal]"
+            " displacement_scale_m"
+        )
+
+    rest_state = model.state(idx.size)
+    batch.physics.x[idx] = rest_state.x
+    batch.physics.v[idx] = rest_state.v
+    batch.sites[idx] = sites
+    batch.frames[idx] = frames
+    batch.weights[idx] = weights
+    batch.forces[idx] = 0.0
+    batch.goal_action[idx] = goal_action
+    batch.desired[idx] = desired
+    batch.hold[idx] = 0
+    batch.unstable[idx] = False
+    obs = T.observation(task, rest_state.x, rest_state.v, sites, batch.forces[idx])
+    batch.obs[idx] = obs.astype(np.float32)
+    batch.achieved[idx] = T.achieved_goal(task, rest_state.x).astype(np.float32)
+
+    err = T.goal_error_m(task, batch.achieved[idx], batch.desired[idx])
+    return {
+        "is_success": T.is_success(task, err, np.zeros(idx.size, dtype=bool)),
+        "goal_error_m": err,
+        **_diagnostics(task, batch, idx),
+        "unstable": np.zeros(idx.size, dtype=bool),
+    }
+
+
+def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray) -> dict[str, NDArray[Any]]:
+    """Advance every env one control period under checked actions (B, K * P) from :func:`check_action`.
+
+    Returns ``reward`` (B,), ``terminated`` (B,) and the :data:`INFO_KEYS` arrays. Observations are
+    in ``batch.obs``, ``batch.achieved`` and ``batch.desired`` afterwards.
+    """
+    scene, model, sim = task.scene, task.model, task.scene.simulation
+    forces = probes.action_to_forces(scene.probes, batch.frames, action)
+    f_ext = probes.vertex_forces(batch.weights, forces)
+    with np.errstate(all="ignore"):  # a diverging state overflows on purpose; the guard decides
+        new = step(
+            model,
+            batch.physics,
+            f_ext,
+            sim.dt_s,
+            substeps=sim.substeps,
+            integrator=sim.integrator,
+            backend=sim.backend,
+            options=sim.options,
+        )
+        obs = T.observation(task, new.x, new.v, batch.sites, forces)
+        bad = unstable_mask(model, new.x, new.v) | ~T.in_bounds(obs)
+    ok = ~bad
+    batch.physics.x[ok] = new.x[ok]
+    batch.physics.v[ok] = new.v[ok]
+    batch.forces[ok] = forces[ok]
+    batch.obs[ok] = obs[ok].astype(np.float32)
+    batch.achieved[ok] = T.achieved_goal(task, new.x[ok]).astype(np.float32)
+    batch.unstable |= bad
+
+    err = T.goal_error_m(task, batch.achieved, batch.desired)
+    effort_value = T.effort(task, forces)
+    terms = T.reward_terms(task, err, effort_value, bad)
+    success = T.is_success(task, err, bad)
+    batch.hold = np.where(success, batch.hold + 1, 0)
+    hold_limit = scene.episode.hold_steps
+    terminated = bad | ((hold_limit > 0) & (batch.hold >= hold_limit))
+    out: dict[str, NDArray[Any]] = {
+        "reward": T.total_reward(terms),
+        "terminated": terminated,
+        **{f"reward_{name}": value for name, value in terms.items()},
+        "is_success": success,
+        "goal_error_m": err,
+        **_diagnostics(task, batch, np.arange(batch.size)),
+        "unstable": bad,
+        "action_clipped": np.asarray(clipped, dtype=bool),
+        "action_effort": effort_value,
+        "hold_count": batch.hold.copy(),
+    }
+    return out

@@ -1,0 +1,100 @@
+"""Markers and reachable goal deformations.
+
+The goal is the displacement of M marker vertices from rest. Goals are reachable by construction:
+for each episode an admissible probe action is drawn (normal force a fraction of ``max_force_n``
+from ``[goal] force_fraction_range``, tangential part inside the friction cone), held on the
+episode's own probe sites from the rest state with the scene's own physics for
+``settle_time_s``, and the settled marker displacements recorded. Holding that action reaches the
+goal, so a perfect agent can always succeed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cavity_env.physics import State, step, unstable_mask
+from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.scene.schema import SceneError
+from cavity_env.scene.spec import GoalSpec, ProbeSpec, SimulationSpec
+
+
+def marker_vertices(model: Model, spec: GoalSpec, source: str) -> IntArray:
+    """M marker vertices spread over the free surface by farthest-point sampling, (M,), int64.
+
+    Deterministic: the first marker is the free vertex farthest from the rest centroid (lowest
+    index on ties), each next one the free vertex farthest from all markers so far. ``markers = 0``
+    takes every free vertex (pinned ones never move and would only dilute the error).
+    """
+    free = np.flatnonzero(~np.asarray(model.pinned)).astype(np.int64)
+    if spec.markers == 0:
+        return free
+    if spec.markers > free.size:
+        raise SceneError(
+            f"{source}: [goal] markers = {spec.markers}: out of range for this mesh; allowed 0..{free.size}"
+            f" (its free vertices; 0 = all)"
+        )
+    rest = model.rest_positions.astype(np.float64)[free]
+    dist = np.linalg.norm(rest - rest.mean(axis=0), axis=1)
+    chosen = [int(np.argmax(dist))]
+    nearest = np.linalg.norm(rest - rest[chosen[0]], axis=1)
+    for _ in range(spec.markers - 1):
+        nxt = int(np.argmax(nearest))
+        chosen.append(nxt)
+        nearest = np.minimum(nearest, np.linalg.norm(rest - rest[nxt], axis=1))
+    return np.sort(free[chosen])
+
+
+def sample_goal_action(
+    rng: np.random.Generator, goal: GoalSpec, probes: ProbeSpec, components: int
+) -> FloatArray:
+    """One admissible probe action (K * P,), float64, in [-1, 1], drawn with ``rng``.
+
+    Normal part: a fraction of the largest force drawn uniformly from ``force_fraction_range``
+    (with a random sign in grasp mode, which may pull). Tangential part: uniform over the unit disk,
+    which the probe map scales into the friction cone.
+    """
+    k = probes.count
+    lo, hi = goal.force_fraction_range
+    normal = rng.uniform(lo, hi, size=k)
+    if probes.mode == "grasp":
+        normal = normal * rng.choice(np.array([-1.0, 1.0]), size=k)
+    if components == 1:
+        return normal
+    angle = rng.uniform(0.0, 2.0 * math.pi, size=k)
+    radius = np.sqrt(rng.uniform(0.0, 1.0, size=k))
+    return np.stack([normal, radius * np.cos(angle), radius * np.sin(angle)], axis=1).reshape(-1)
+
+
+def settle_steps(goal: GoalSpec, sim: SimulationSpec) -> int:
+    """Physics steps that simulate ``settle_time_s`` at the scene's ``dt_s``."""
+    return max(1, math.ceil(goal.settle_time_s / sim.dt_s - 1e-9))
+
+
+def settle(model: Model, sim: SimulationSpec, f_ext: FloatArray, steps: int, source: str) -> State:
+    """Hold the per-vertex forces ``f_ext`` (B, N, 3), N, on the rest state for ``steps`` steps.
+
+    A goal whose settling diverges is a scene error (forces too large for the model at this step),
+    not an episode outcome: it raises ``RuntimeError`` rather than hand out a non-finite goal.
+    """
+    start = model.state(f_ext.shape[0])
+    with np.errstate(all="ignore"):  # divergence is detected by the guard just below
+        settled = step(
+            model,
+            start,
+            f_ext,
+            sim.dt_s,
+            substeps=steps,
+            integrator=sim.integrator,
+            backend=sim.backend,
+            options=sim.options,
+        )
+        bad = unstable_mask(model, settled.x, settled.v)
+    if bad.any():
+        raise RuntimeError(
+            f"{source}: goal sampling diverged: holding an admissible probe force for {steps} steps of"
+            f" dt_s = {sim.dt_s:g} s made the simulation unstable; lower [probes] max_force_n,"
+            " [goal] force_fraction_range or [simulation] dt_s"
+        )
+    return settled
