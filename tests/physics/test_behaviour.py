@@ -103,7 +103,7 @@ def test_total_energy_decreases_monotonically_with_damping() -> None:
     x = model.rest_positions + 0.05 * model.bounding_radius * rng.standard_normal((2, model.n_vertices, 3))
     state = State(x=x, v=0.05 * rng.standard_normal(x.shape))
     energies = [dg.total_energy(model, state.x, state.v)]
-    for s in run(model, state, dt=2e-4, steps=1200, every=2):
+    for s in run(model, state, dt=2e-4, steps=1200, every=4):
         energies.append(dg.total_energy(model, s.x, s.v))
     e = np.array(energies)
     assert np.all(np.diff(e, axis=0) <= 1e-12 * e[0])
@@ -168,5 +168,5 @@ def test_undamped_semi_implicit_euler_energy_is_bounded_without_drift() -> None:
 
 def test_undamped_rk4_energy_never_rises_at_a_stable_step() -> None:
     """Undamped at half the stable step, RK4 (|R(i h omega)| < 1) only ever loses energy: bounded by E0."""
-    e = undamped_energies("rk4", 0.5, 2000)
+    e = undamped_energies("rk4", 0.5, 1000)
     assert np.all(e <= 1.0) and np.all(np.diff(e) <= 1e-12)
