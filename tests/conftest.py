@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+# Many small eigen-solves (stable-step estimates) and matrix products: BLAS threads only fight the
+# test processes for the two CI cores. Set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from types import SimpleNamespace
 from typing import Any
 
