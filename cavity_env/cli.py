@@ -130,6 +130,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                         r.scene: {
                             "critical_force_n": r.critical.estimate_n,
                             "critical_bracket_n": [r.critical.below_n, r.critical.above_n],
+                            "permanent_set_from_n": r.permanent_set_from_n,
                             "collapse_force_n": r.collapse_force_n,
                             "shape_preserving_fails_from_n": r.shape_preserving_critical.above_n,
                         }

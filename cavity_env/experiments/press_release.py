@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -29,6 +30,7 @@ from cavity_env.physics import (
     unstable_mask,
     volume_ratio,
 )
+from cavity_env.physics.integrators import Integrator, make_integrator
 from cavity_env.physics.model import FloatArray, IntArray
 from cavity_env.physics.simulate import resolve_backend
 from cavity_env.scene import BuiltScene, Scene, build_scene, load_scene
@@ -168,7 +170,9 @@ class Trace:
     snapshots_m: FloatArray
     """Vertex positions at ``snapshot_t_s``, (S, N, 3), m."""
     unstable_at_s: float | None
-    """First sample time at which the divergence guard fired, s (None if stable)."""
+    """First sample time at which the divergence guard fired or a solver gave up, s (None if stable)."""
+    failure: str | None
+    """What ended the run early (None if stable)."""
     wall_s: float
     """Wall-clock time of the run, s."""
     positions_m: FloatArray | None = None
@@ -223,26 +227,38 @@ def run_model(
     snaps_x: list[FloatArray] = []
     state: State = model.state()
     unstable_at: float | None = None
+    failure: str | None = None
+    # On the NumPy backend one integrator instance serves the whole run, so an adaptive scheme keeps
+    # its step size from one sample to the next instead of restarting from its first guess.
+    integrator: str | Integrator = setup.integrator
+    options: dict[str, Any] | None = dict(setup.options)
+    if setup.backend == "numpy":
+        integrator, options = make_integrator(setup.integrator, **setup.options), None
     done = 0
     started = time.perf_counter()
     for k, target in enumerate(steps):
         if target > done:
             # The press ends exactly at a sample (press_steps is one), so a chunk never straddles it.
             f = f_press if done < setup.press_steps else None
-            state = step(
-                model,
-                state,
-                f,
-                setup.dt_s,
-                substeps=target - done,
-                integrator=setup.integrator,
-                backend=setup.backend,
-                options=dict(setup.options),
-            )
+            try:
+                state = step(
+                    model,
+                    state,
+                    f,
+                    setup.dt_s,
+                    substeps=target - done,
+                    integrator=integrator,
+                    backend=setup.backend,
+                    options=options,
+                )
+            except RuntimeError as err:
+                # A solver that gives up (implicit solve, adaptive step limit) is a divergence too.
+                unstable_at, failure = target * setup.dt_s, f"{type(err).__name__}: {err}"
+                break
             done = target
         x, v = state.x, state.v
         if bool(unstable_mask(model, x, v)[0]):
-            unstable_at = target * setup.dt_s
+            unstable_at, failure = target * setup.dt_s, "divergence guard (non-finite or blown up)"
             break
         cols["se"][k] = shape_error(model, x)[0]
         cols["vr"][k] = volume_ratio(model, x)[0]
@@ -274,6 +290,7 @@ def run_model(
         snapshot_t_s=np.asarray(snaps_t, dtype=np.float64),
         snapshots_m=np.asarray(snaps_x, dtype=np.float64).reshape(-1, model.n_vertices, 3),
         unstable_at_s=unstable_at,
+        failure=failure,
         wall_s=wall,
         positions_m=positions,
     )
@@ -305,6 +322,8 @@ class Summary:
     """No divergence (finite, bounded strain and displacement) during the run."""
     unstable_at_s: float | None
     """Time of the divergence, s (None if stable)."""
+    failure: str | None
+    """What ended the run early (None if stable)."""
     wall_s: float
     """Wall-clock time of the run, s."""
 
@@ -358,6 +377,7 @@ def summarize(trace: Trace, setup: PressSetup) -> Summary:
         recovery_time_s=recovery_time(t, trace.shape_error, release, RECOVERY_THRESHOLD),
         stable=trace.stable,
         unstable_at_s=trace.unstable_at_s,
+        failure=trace.failure,
         wall_s=trace.wall_s,
     )
 
@@ -374,7 +394,7 @@ class PressReleaseResult:
 
 
 def run_press_release(
-    scene: Scene | BuiltScene | str,
+    scene: str | os.PathLike[str] | Scene | BuiltScene,
     overrides: Mapping[str, Any] | None = None,
     *,
     variants: Sequence[str] = VARIANTS,
@@ -383,13 +403,12 @@ def run_press_release(
     log: Log | None = None,
 ) -> PressReleaseResult:
     """Run the experiment on a scene (name, path, Scene or BuiltScene) for each of ``variants``."""
-    if isinstance(scene, BuiltScene):
-        if overrides:
-            raise ValueError("overrides need a scene name, path or Scene, not a BuiltScene")
-        built = scene
+    if isinstance(scene, str | os.PathLike):
+        built = build_scene(load_scene(scene, overrides))
+    elif overrides:
+        raise ValueError("overrides need a scene name or path (they are validated with the file)")
     else:
-        loaded = load_scene(scene, overrides) if isinstance(scene, str) else scene
-        built = build_scene(loaded)
+        built = scene if isinstance(scene, BuiltScene) else build_scene(scene)
     setup = press_setup(built, backend)
     traces = {v: run_model(setup, v, keep_positions=keep_positions, log=log) for v in variants}
     return PressReleaseResult(

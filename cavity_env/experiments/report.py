@@ -16,7 +16,14 @@ from cavity_env.experiments.press_release import (
     Summary,
     summary_dict,
 )
-from cavity_env.experiments.studies import IntegratorStudy, SweepResult, collapsed, recovers
+from cavity_env.experiments.studies import (
+    PERMANENT_SET,
+    IntegratorStudy,
+    SweepResult,
+    collapsed,
+    permanent_set,
+    recovers,
+)
 
 LABELS = {PLAIN: "plain (a)", SHAPE_PRESERVING: "shape-preserving (b)"}
 """Row labels: the paper's figure 2 (a) without and (b) with shape-preserving springs."""
@@ -147,7 +154,7 @@ def sweep_table(result: SweepResult) -> str:
                 _pct(plain.residual_shape_error_4s),
                 _num(plain.min_volume_ratio),
                 _recovery(plain),
-                "collapsed" if collapsed(plain) else ("recovers" if recovers(plain) else "stuck"),
+                _outcome(plain),
                 _pct(other.residual_shape_error_4s) if other else "(bisection)",
                 _pct(other.shape_error_end_of_press) if other else "",
                 _recovery(other) if other else "",
@@ -166,6 +173,14 @@ def sweep_table(result: SweepResult) -> str:
     return _table(header, rows)
 
 
+def _outcome(summary: Summary) -> str:
+    if collapsed(summary):
+        return "collapsed (inside out)"
+    if not recovers(summary):
+        return "stuck (≥ 1 %)"
+    return f"set (> {100 * PERMANENT_SET:g} %)" if permanent_set(summary) else "recovers"
+
+
 def critical_table(results: Sequence[SweepResult]) -> str:
     """Markdown table of the critical force of each scene."""
     rows = []
@@ -178,6 +193,7 @@ def critical_table(results: Sequence[SweepResult]) -> str:
                 r.scene,
                 _num(c.estimate_n, digits=3),
                 bracket,
+                _num(r.permanent_set_from_n),
                 _num(r.collapse_force_n),
                 sp_text,
                 "yes" if c.monotonic else "no",
@@ -187,6 +203,7 @@ def critical_table(results: Sequence[SweepResult]) -> str:
         "scene",
         "plain: critical force (N)",
         "bracket (N): recovers – stays deformed",
+        f"plain: permanent set > {100 * PERMANENT_SET:g} % from (N)",
         "plain: collapses (inside out) from (N)",
         "shape-preserving",
         "monotonic in force",
@@ -218,7 +235,7 @@ INTEGRATOR_HEADER = (
     "dent at end of press (mm)",
     "residual 1 s",
     "recovery (s)",
-    "wall (s)",
+    "wall (s), backend",
 )
 
 
@@ -239,7 +256,7 @@ def integrator_table(study: IntegratorStudy) -> str:
                 _num(s.dent_depth_end_of_press_m, 1e3),
                 _pct(s.residual_shape_error_1s),
                 _recovery(s),
-                f"{s.wall_s:.2f}",
+                f"{s.wall_s:.2f}, {row.backend}",
             ]
         )
     return _table(INTEGRATOR_HEADER, rows)
@@ -251,7 +268,7 @@ def write_integrator_csv(study: IntegratorStudy, path: Path) -> Path:
     keys = list(summary_dict(study.rows[0].summary))
     with path.open("w", newline="") as fh:
         out = csv.writer(fh)
-        out.writerow(["scene", "model", "integrator", "dt_s", "stable_dt_s", "deviation", *keys])
+        out.writerow(["scene", "model", "integrator", "backend", "dt_s", "stable_dt_s", "deviation", *keys])
         for row in study.rows:
             d = summary_dict(row.summary)
             dev = "" if row.deviation is None else f"{row.deviation:.6g}"

@@ -29,17 +29,37 @@ from cavity_env.experiments.press_release import (
 from cavity_env.physics.integrators import INTEGRATORS
 from cavity_env.physics.stability import stable_dt
 
-DEFAULT_FORCES_N = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+DEFAULT_FORCES_N = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 """Press forces of the sweep, N: from forces both models survive to forces that collapse the plain one."""
 
-DEFAULT_DTS_S = (0.5e-3, 1e-3, 2e-3, 4e-3)
+DEFAULT_DTS_S = (0.5e-3, 1e-3, 2e-3, 3e-3, 4e-3)
 """Steps of the integrator study, s (the paper's kind of step: milliseconds)."""
 
 INTEGRATOR_ORDER = ("explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk")
 """Integrators of the study, in table order, where registered."""
 
-STUDY_RECORD_EVERY_S = 0.02
-"""Sampling period of the integrator study: a multiple of every default step, so samples line up."""
+MAX_STUDY_RECORD_S = 0.05
+"""Longest sampling period of the integrator study, s."""
+
+
+def common_period_s(dts_s: Sequence[float]) -> float:
+    """The least common multiple of the steps (to the nanosecond), so that every run samples the same times.
+
+    Capped at :data:`MAX_STUDY_RECORD_S`; past it, runs are compared only where their samples coincide.
+    """
+    ns = [max(1, round(dt * 1e9)) for dt in dts_s]
+    period = math.lcm(*ns) * 1e-9
+    return period if period <= MAX_STUDY_RECORD_S else max(dts_s)
+
+
+PERMANENT_SET = 1e-3
+"""Residual shape error 4 s after release above which a model keeps a permanent set (0.1 % of the radius)."""
+
+
+def permanent_set(summary: Summary) -> bool:
+    """True if the model is still deformed by more than :data:`PERMANENT_SET` 4 s after release."""
+    residual = summary.residual_shape_error_4s
+    return not summary.stable or residual is None or residual > PERMANENT_SET
 
 
 def recovers(summary: Summary) -> bool:
@@ -110,6 +130,8 @@ class SweepResult:
     """By variant: (force in N, summary), ascending force; the plain model's include the bisection."""
     critical: CriticalForce
     """Where the plain model stops recovering."""
+    permanent_set_from_n: float | None
+    """Smallest force tried after which the plain model keeps > 0.1 % shape error 4 s after release, N."""
     collapse_force_n: float | None
     """Smallest swept force at which the plain model turns inside out or diverges, N."""
     shape_preserving_critical: CriticalForce
@@ -150,10 +172,12 @@ def force_sweep(
     sp_fails = [not recovers(by[SHAPE_PRESERVING][f]) for f in forces]
     sp_critical, _ = bisect_critical(forces, sp_fails, lambda _: True, refine=0)
     collapse = next((f for f in forces if collapsed(by[PLAIN][f])), None)
+    permanent = next((f for f in sorted(by[PLAIN]) if permanent_set(by[PLAIN][f])), None)
     return SweepResult(
         scene=results[0].setup.name,
         points={v: sorted(by[v].items(), key=lambda p: p[0]) for v in VARIANTS},
         critical=critical,
+        permanent_set_from_n=permanent,
         collapse_force_n=collapse,
         shape_preserving_critical=sp_critical,
     )
@@ -173,6 +197,8 @@ class IntegratorRow:
     dt_s: float
     stable_dt_s: float
     """The stable-step estimate of this integrator for this model, s (inf if unbounded)."""
+    backend: str
+    """The backend that ran it ("numba" kernel or "numpy" reference)."""
     summary: Summary
     deviation: float | None
     """Largest RMS vertex distance from the reference run over the bounding radius (None if diverged)."""
@@ -223,7 +249,7 @@ def integrator_study(
     base = {
         **dict(overrides or {}),
         "simulation.allow_unstable_dt": True,
-        "press.record_every_s": STUDY_RECORD_EVERY_S,
+        "press.record_every_s": common_period_s([*dts_s, ref_dt]),
     }
 
     def run(integrator: str, dt: float) -> PressReleaseResult:
@@ -246,6 +272,7 @@ def integrator_study(
                     integrator=name,
                     dt_s=float(dt),
                     stable_dt_s=limit,
+                    backend=res.setup.backend,
                     summary=res.summaries[variant],
                     deviation=_deviation(trace, ref.traces[variant], radius),
                     trace=trace,
