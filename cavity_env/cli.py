@@ -242,12 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cavity-env`` console script and of ``python -m cavity_env``."""
-    from cavity_env.scene import SceneError
-
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except SceneError as err:
-        # A bad scene or override is the user's to fix: say what and where, without a traceback.
+    except ValueError as err:
+        # A bad scene, override or argument (SceneError is one) is the user's to fix: no traceback.
         print(f"cavity-env: {err}", file=sys.stderr)
         return 2

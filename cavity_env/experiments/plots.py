@@ -7,6 +7,7 @@ A 2D section is exact and readable on concave shapes, where matplotlib's 3D pain
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -262,6 +263,15 @@ def plot_sweep(results: Sequence[SweepResult], path: Path) -> Path:
         if res.collapse_force_n is not None:
             ax.axvline(res.collapse_force_n, color="k", ls="--", lw=1, label="plain turns inside out")
         ax.axhline(RECOVERY_THRESHOLD, color="k", ls=":", lw=1, label="1 %")
+        ax.text(
+            0.98,
+            0.02,
+            f"values < {floor:g} (round-off) drawn at {floor:g}",
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("press force (N)")
@@ -274,14 +284,39 @@ def plot_sweep(results: Sequence[SweepResult], path: Path) -> Path:
 
 
 def plot_integrators(study: IntegratorStudy, path: Path) -> Path:
-    """Shape error against time for every integrator, one panel per step; x marks a divergence."""
+    """Deviation from the reference against step, then shape error against time per step (x: divergence)."""
     plt = _pyplot()
     dts = sorted({row.dt_s for row in study.rows})
-    fig, axes = plt.subplots(1, len(dts), figsize=(4.2 * len(dts), 3.8), squeeze=False, sharey=True)
     names = list(dict.fromkeys(row.integrator for row in study.rows))
+    n_cols = 3
+    n_rows = math.ceil((len(dts) + 1) / n_cols)
+    fig, grid = plt.subplots(n_rows, n_cols, figsize=(4.6 * n_cols, 3.5 * n_rows), squeeze=False)
+    panels = [ax for row in grid for ax in row]
     cmap = plt.get_cmap("tab10")
-    for ax, dt in zip(axes[0], dts, strict=True):
-        ref = study.reference
+    diverged_y = 1.0  # deviations are fractions of the radius; a divergence is drawn on top, at 100 %
+    ax = panels[0]
+    for name in names:
+        rows = [r for r in study.rows if r.integrator == name]
+        color = cmap(names.index(name))
+        ok = [(r.dt_s * 1e3, r.deviation) for r in rows if r.deviation is not None]
+        bad = [r.dt_s * 1e3 for r in rows if r.deviation is None]
+        if ok:
+            ax.plot(*zip(*ok, strict=True), "o-", color=color, label=name, ms=4)
+        if bad:
+            ax.plot(bad, [diverged_y] * len(bad), "x", color=color, ms=9, mew=2)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    from matplotlib.ticker import NullLocator
+
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xticks([dt * 1e3 for dt in dts], labels=[f"{dt * 1e3:g}" for dt in dts])
+    ax.set_xlabel("dt (ms)")
+    ax.set_ylabel("max RMS distance from reference / radius")
+    ax.set_title("deviation from RK4 reference (x at top: diverged)", fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    ref = study.reference
+    for ax, dt in zip(panels[1:], dts, strict=False):
         ax.plot(
             ref.t_s, ref.shape_error, "k--", lw=1, label=f"reference rk4 {study.reference_dt_s * 1e3:g} ms"
         )
@@ -290,25 +325,20 @@ def plot_integrators(study: IntegratorStudy, path: Path) -> Path:
                 continue
             color = cmap(names.index(row.integrator))
             tr = row.trace
-            ax.plot(
-                tr.t_s,
-                np.where(tr.shape_error > 0, tr.shape_error, np.nan),
-                color=color,
-                lw=1.2,
-                label=row.integrator,
-            )
+            ax.plot(tr.t_s, tr.shape_error, color=color, lw=1.2, label=row.integrator)
             if tr.unstable_at_s is not None:
-                finite = np.isfinite(tr.shape_error)
-                y = float(tr.shape_error[finite][-1]) if finite.any() else 1.0
-                ax.plot([tr.unstable_at_s], [max(y, 1e-6)], "x", color=color, ms=9, mew=2)
+                ax.plot([tr.unstable_at_s], [0.5], "x", color=color, ms=9, mew=2)
         ax.set_yscale("log")
+        ax.set_ylim(1e-8, 2.0)
         beyond = [r.integrator for r in study.rows if r.dt_s == dt and r.dt_s > r.stable_dt_s]
-        note = f"; beyond estimate: {', '.join(beyond)}" if beyond else ""
+        note = f"\nbeyond stable-step estimate: {', '.join(beyond)}" if beyond else ""
         ax.set_title(f"dt = {dt * 1e3:g} ms{note}", fontsize=8)
         ax.set_xlabel("time (s)")
+        ax.set_ylabel("shape error")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("shape error")
-    axes[0][0].legend(fontsize=7)
+    panels[1].legend(fontsize=7, loc="upper right")
+    for ax in panels[len(dts) + 1 :]:
+        ax.set_visible(False)
     fig.suptitle(f"{study.scene}, {study.variant} model: integrators at the paper's steps", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)

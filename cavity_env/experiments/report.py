@@ -186,14 +186,19 @@ def critical_table(results: Sequence[SweepResult]) -> str:
     rows = []
     for r in results:
         c, sp = r.critical, r.shape_preserving_critical
+        smallest = r.points[PLAIN][0][0]
         bracket = f"{_num(c.below_n, digits=3)} – {_num(c.above_n, digits=3)}"
+        # At the smallest force tried, "from" only bounds the onset from above.
+        permanent = _num(r.permanent_set_from_n)
+        if r.permanent_set_from_n == smallest:
+            permanent = f"≤ {permanent} (smallest tried)"
         sp_text = "recovers at every force tried" if sp.above_n is None else f"fails from {sp.above_n:.3g} N"
         rows.append(
             [
                 r.scene,
                 _num(c.estimate_n, digits=3),
                 bracket,
-                _num(r.permanent_set_from_n),
+                permanent,
                 _num(r.collapse_force_n),
                 sp_text,
                 "yes" if c.monotonic else "no",

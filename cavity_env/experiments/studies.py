@@ -28,11 +28,12 @@ from cavity_env.experiments.press_release import (
 )
 from cavity_env.physics.integrators import INTEGRATORS
 from cavity_env.physics.stability import stable_dt
+from cavity_env.scene import load_scene
 
 DEFAULT_FORCES_N = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 """Press forces of the sweep, N: from forces both models survive to forces that collapse the plain one."""
 
-DEFAULT_DTS_S = (0.5e-3, 1e-3, 2e-3, 3e-3, 4e-3)
+DEFAULT_DTS_S = (0.5e-3, 1e-3, 2e-3, 2.5e-3, 4e-3)
 """Steps of the integrator study, s (the paper's kind of step: milliseconds)."""
 
 INTEGRATOR_ORDER = ("explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk")
@@ -258,6 +259,12 @@ def integrator_study(
             scene, changes, variants=(variant,), backend=backend, keep_positions=True, log=log
         )
 
+    press = load_scene(scene, overrides).press
+    if press is not None:
+        for dt in [*dts_s, ref_dt]:
+            # A step that does not divide the press releases at another time: a different experiment.
+            if abs(round(press.press_s / dt) * dt - press.press_s) > 1e-9 * press.press_s:
+                raise ValueError(f"dt_s = {dt:g} s does not divide the press of {press.press_s:g} s")
     ref = run("rk4", ref_dt)
     model = ref.setup.model_for(variant)
     radius = model.bounding_radius
