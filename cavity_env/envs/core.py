@@ -125,7 +125,7 @@ def check_action(task: Task, action: Any, batch: int | None = None) -> tuple[Flo
         b, i = (int(j) for j in np.argwhere(bad)[0])
         where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
         raise ValueError(
-            f"{where} ({probes.component_name(task.scene.probes, i)}) = {values[b, i]!r}: must be finite"
+            f"{where} ({probes.component_name(task.scene.probes, i)}) = {float(values[b, i])}: must be finite"
         )
     clipped = np.clip(values, -1.0, 1.0)
     return clipped, np.any(clipped != values, axis=1)

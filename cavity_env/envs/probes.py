@@ -92,15 +92,21 @@ def site_candidates(model: Model, spec: ProbeSpec, source: str) -> IntArray:
     return candidates
 
 
+PATCH_EDGES = 2.0
+"""Smallest patch radius in mean edge lengths. At 2 the site's first ring of neighbours (about one
+edge away) gets ~20 % of the site's kernel weight each; below ~1 the force collapses onto one vertex."""
+
+
 def check_patch_radius(model: Model, spec: ProbeSpec, source: str) -> None:
-    """Refuse a patch too small to spread a force over more than one vertex (a spike)."""
+    """Refuse a patch too small to spread a force over a ring of vertices (a spike)."""
     rest = model.rest_positions.astype(np.float64)
     edge = np.linalg.norm(rest[model.edges[:, 0]] - rest[model.edges[:, 1]], axis=1)
-    mean_edge = float(edge.mean())
-    if spec.patch_radius_m <= mean_edge:
+    smallest = PATCH_EDGES * float(edge.mean())
+    if spec.patch_radius_m < smallest:
         raise SceneError(
-            f"{source}: [probes] patch_radius_m = {spec.patch_radius_m:g}: must exceed the mean edge length"
-            f" {mean_edge:.4g} m of this mesh, or a probe's force lands on a single vertex"
+            f"{source}: [probes] patch_radius_m = {spec.patch_radius_m:g}: out of range for this mesh;"
+            f" allowed >= {smallest:.4g} m ({PATCH_EDGES:g} x its mean edge length), or a probe's force"
+            " lands on a single vertex"
         )
 
 
