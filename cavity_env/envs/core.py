@@ -181,7 +181,7 @@ def reset(
     batch.unstable[idx] = False
     obs = T.observation(task, rest_state.x, rest_state.v, sites, batch.forces[idx])
     batch.obs[idx] = obs.astype(np.float32)
-    batch.achieved[idx] = T.achieved_goal(task, rest_state.x).astype(np.float32)
+    batch.achieved[idx] = batch.obs[idx, : task.goal_dim]
 
     err = T.goal_error_m(task, batch.achieved[idx], batch.desired[idx])
     return {
@@ -218,8 +218,9 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
     batch.physics.x[ok] = new.x[ok]
     batch.physics.v[ok] = new.v[ok]
     batch.forces[ok] = forces[ok]
-    batch.obs[ok] = obs[ok].astype(np.float32)
-    batch.achieved[ok] = T.achieved_goal(task, new.x[ok]).astype(np.float32)
+    obs32 = obs[ok].astype(np.float32)
+    batch.obs[ok] = obs32
+    batch.achieved[ok] = obs32[:, : task.goal_dim]  # the observation starts with the achieved goal
     batch.unstable |= bad
 
     err = T.goal_error_m(task, batch.achieved, batch.desired)

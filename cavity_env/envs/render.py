@@ -1,11 +1,11 @@
 """Headless rendering of the reach task: a small NumPy z-buffer rasteriser.
 
-Deterministic (no GPU, no window system, no global state): Gouraud-shaded surface under a fixed
-orthographic camera, support vertices in grey, goal markers as green dots (pale where the surface
-hides them), current markers as blue dots, probe forces as red arrows that end at the contact. A
-NumPy rasteriser is used because matplotlib's 3-D axes sort faces wrongly on concave organs and
-OpenGL paths need a display or EGL. Only :meth:`Renderer.show` (``"human"`` mode) imports
-matplotlib.
+Deterministic (no GPU, no window system, no global state): a Gouraud-shaded surface under a fixed
+orthographic camera, support vertices in grey, goal markers as green dots (pale while they lie just
+inside the surface, as the goal of a dent still to make does), visible current markers as blue dots,
+probe forces as red arrows that end at the contact. A NumPy rasteriser because matplotlib's 3-D
+axes sort faces wrongly on concave organs and OpenGL paths need a display or EGL. Only
+:meth:`Renderer.show` (``"human"`` mode) imports matplotlib.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ BACKGROUND = np.array([0.96, 0.96, 0.97])
 TISSUE = np.array([0.86, 0.52, 0.50])
 SUPPORT = np.array([0.55, 0.56, 0.62])
 GOAL = np.array([0.10, 0.65, 0.25])
-GOAL_HIDDEN = np.array([0.62, 0.85, 0.66])
+GOAL_INSIDE = np.array([0.62, 0.85, 0.66])
 MARKER = np.array([0.15, 0.25, 0.75])
 ARROW = np.array([0.85, 0.10, 0.10])
 PROBE_IDLE = np.array([0.35, 0.35, 0.35])
@@ -81,8 +81,17 @@ class Renderer:
         rest = model.rest_positions.astype(np.float64)
         marks = task.markers
         goal_pos = rest[marks] + batch.desired[env].astype(np.float64).reshape(-1, 3) * task.length_scale_m
-        self._dots(self.project(goal_pos), 3.0, GOAL, GOAL_HIDDEN, color, depth)
-        self._dots(self.project(x[marks]), 2.0, MARKER, None, color, depth)
+        # a goal just under the visible surface (a dent still to make) is pale; on the far side: not drawn
+        goal_screen, goal_gap = self._behind(self.project(goal_pos), depth)
+        self._dots(goal_screen[goal_gap <= 0.03 * self.radius], 3.0, GOAL, color)
+        self._dots(
+            goal_screen[(goal_gap > 0.03 * self.radius) & (goal_gap <= 0.5 * self.radius)],
+            3.0,
+            GOAL_INSIDE,
+            color,
+        )
+        mark_screen, mark_gap = self._behind(self.project(x[marks]), depth)
+        self._dots(mark_screen[mark_gap <= 0.03 * self.radius], 2.0, MARKER, color)
 
         f_max = task.scene.probes.max_force_n
         for k, site in enumerate(batch.sites[env]):
@@ -90,7 +99,7 @@ class Renderer:
             tip = x[site]
             size = float(np.linalg.norm(force)) / f_max
             if size < 1e-6:
-                self._dots(self.project(tip[None]), 3.0, PROBE_IDLE, None, color, None)
+                self._dots(self.project(tip[None]), 3.0, PROBE_IDLE, color)
                 continue
             tail = tip - force / f_max * 0.6 * self.radius
             self._arrow(self.project(tail)[:2], self.project(tip)[:2], color)
@@ -131,35 +140,35 @@ class Renderer:
             )
             color[y0 : y1 + 1, x0 : x1 + 1][win] = shaded[win]
 
+    @staticmethod
+    def _behind(
+        screen: NDArray[np.float64], depth: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Points on the frame, and how far (m) each lies behind the drawn surface at its pixel."""
+        h, w = depth.shape
+        px, py = np.floor(screen[:, 0]).astype(int), np.floor(screen[:, 1]).astype(int)
+        on = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+        surface = depth[py.clip(0, h - 1), px.clip(0, w - 1)]  # -inf where no surface was drawn
+        gap = np.where(on, surface - screen[:, 2], np.inf)
+        return screen, gap
+
     def _dots(
         self,
         screen: NDArray[np.float64],
         radius_px: float,
         rgb: NDArray[np.float64],
-        hidden_rgb: NDArray[np.float64] | None,
         color: NDArray[np.float64],
-        depth: NDArray[np.float64] | None,
     ) -> None:
-        """Discs at screen points; behind the surface they take ``hidden_rgb`` (or are skipped)."""
+        """Filled discs of ``rgb`` at screen points (..., >= 2), drawn on top."""
         h, w = color.shape[:2]
         r = int(np.ceil(radius_px))
         oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
         disc = ox**2 + oy**2 <= radius_px**2
-        tolerance = 0.03 * self.radius
-        for sx, sy, sz in screen:
-            cx, cy = int(np.floor(sx)), int(np.floor(sy))
+        for point in screen:
+            cx, cy = int(np.floor(point[0])), int(np.floor(point[1]))
             px, py = (cx + ox)[disc], (cy + oy)[disc]
             keep = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-            px, py = px[keep], py[keep]
-            if px.size == 0:
-                continue
-            if depth is None:
-                color[py, px] = rgb
-                continue
-            visible = sz + tolerance >= depth[py, px]
-            color[py[visible], px[visible]] = rgb
-            if hidden_rgb is not None:
-                color[py[~visible], px[~visible]] = hidden_rgb
+            color[py[keep], px[keep]] = rgb
 
     def _arrow(self, tail: NDArray[np.float64], tip: NDArray[np.float64], color: NDArray[np.float64]) -> None:
         """A thick line from ``tail`` to ``tip`` with a head at ``tip``, drawn on top."""
@@ -178,7 +187,7 @@ class Renderer:
         for a, b in segments:
             t = np.linspace(0.0, 1.0, max(2, int(2 * np.linalg.norm(b - a))))
             pts = a + t[:, None] * (b - a)
-            self._dots(np.column_stack([pts, np.zeros(len(pts))]), 1.2, ARROW, None, color, None)
+            self._dots(pts, 1.2, ARROW, color)
 
     def show(self, frame: Image) -> None:
         """Show ``frame`` in a matplotlib window (``"human"`` mode)."""
