@@ -131,8 +131,25 @@ def check_action(task: Task, action: Any, batch: int | None = None) -> tuple[Flo
     return clipped, np.any(clipped != values, axis=1)
 
 
-def _diagnostics(task: Task, batch: Batch, envs: IntArray) -> dict[str, NDArray[Any]]:
-    x = batch.physics.x[envs]
+def _commit(
+    task: Task, batch: Batch, ok: BoolArray, new: State, forces: FloatArray, obs: NDArray[np.float32]
+) -> None:
+    """Adopt the new state, forces and observation of the envs in ``ok``; the others keep their last."""
+    if ok.all():  # the common case: take the fresh arrays as they are (no masked copies)
+        batch.physics = new
+        batch.forces = forces
+        batch.obs = obs
+        batch.achieved = obs[:, : task.goal_dim].copy()  # the observation starts with the achieved goal
+        return
+    batch.physics.x[ok] = new.x[ok]
+    batch.physics.v[ok] = new.v[ok]
+    batch.forces[ok] = forces[ok]
+    batch.obs[ok] = obs[ok]
+    batch.achieved[ok] = obs[ok, : task.goal_dim]
+
+
+def _diagnostics(task: Task, x: FloatArray) -> dict[str, NDArray[Any]]:
+    """Shape error and volume ratio of positions (B, N, 3), each (B,)."""
     return {
         "shape_error": shape_error(task.model, x),
         "volume_ratio": volume_ratio(task.model, x),
@@ -187,7 +204,7 @@ def reset(
     return {
         "is_success": T.is_success(task, err, np.zeros(idx.size, dtype=bool)),
         "goal_error_m": err,
-        **_diagnostics(task, batch, idx),
+        **_diagnostics(task, batch.physics.x[idx]),
         "unstable": np.zeros(idx.size, dtype=bool),
     }
 
@@ -214,13 +231,7 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
         )
         obs = T.observation(task, new.x, new.v, batch.sites, forces)
         bad = unstable_mask(model, new.x, new.v) | ~T.in_bounds(obs)
-    ok = ~bad
-    batch.physics.x[ok] = new.x[ok]
-    batch.physics.v[ok] = new.v[ok]
-    batch.forces[ok] = forces[ok]
-    obs32 = obs[ok].astype(np.float32)
-    batch.obs[ok] = obs32
-    batch.achieved[ok] = obs32[:, : task.goal_dim]  # the observation starts with the achieved goal
+    _commit(task, batch, ~bad, new, forces, obs.astype(np.float32))
     batch.unstable |= bad
 
     err = T.goal_error_m(task, batch.achieved, batch.desired)
@@ -236,7 +247,7 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
         **{f"reward_{name}": value for name, value in terms.items()},
         "is_success": success,
         "goal_error_m": err,
-        **_diagnostics(task, batch, np.arange(batch.size)),
+        **_diagnostics(task, batch.physics.x),
         "unstable": bad,
         "action_clipped": np.asarray(clipped, dtype=bool),
         "action_effort": effort_value,
