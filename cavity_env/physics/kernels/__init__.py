@@ -1,0 +1,221 @@
+"""Fused numba kernels: the fast backend of :func:`cavity_env.physics.simulate.step`.
+
+:func:`advance` runs ``substeps`` fixed steps of explicit Euler, semi-implicit Euler or RK4 on a batch
+in place, in one call into compiled code; :func:`forces` returns the kernel's total force so tests can
+hold it against :func:`cavity_env.physics.forces.total_force`. Force terms, update formulas, constants
+rounded to the model dtype and the ``SHAPE_DAMPING_EPS`` convention are the reference's; only the order
+of floating-point sums differs (round-off).
+
+Layout (measured on 2 cores, ``benchmarks/results/physics.md``; :func:`layout` tells which one a batch
+gets):
+
+- **scalar**: one environment at a time in the caller's ``(N, 3)`` rows, one serial edge loop that
+  computes each spring once and scatters it to both ends. Small batches spread whole environments over
+  numba's threads (threads inside one environment's edge loop lose below ~2,500 vertices).
+- **lanes**: from ``MIN_LANES`` environments per thread, each thread copies a chunk of up to
+  ``MAX_LANES`` environments into ``(N, 3, L)`` buffers, environment innermost, so the edge loop's
+  loads are contiguous across environments and LLVM vectorises it.
+
+Both layouts run the same arithmetic in the same order, so a batch equals its single runs bit for bit.
+Threads: numba's count (``NUMBA_NUM_THREADS`` at start-up, :func:`numba.set_num_threads` later).
+Denormals: see :mod:`cavity_env.physics.kernels._fpenv` (``flush_denormals``, on by default).
+Compilation is lazy (first call per dtype and layout) and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from cavity_env.physics.forces import SHAPE_DAMPING_EPS
+from cavity_env.physics.kernels import _core
+from cavity_env.physics.model import FloatArray, Model
+
+SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
+"""Integrators the kernel implements, by name -> scheme code."""
+
+FLUSH_DENORMALS = True
+"""Default of ``advance(..., flush_denormals=)``: FTZ/DAZ while the kernel runs (x86; a no-op elsewhere)."""
+
+MIN_LANES = 16
+"""Environments per thread from which the lanes layout pays (below, LLVM's vector body is not entered)."""
+
+MAX_LANES = 32
+"""Most environments per lanes chunk: more lanes grow the buffers without a faster edge loop."""
+
+CHUNK_BYTES = 5 * 2**19
+"""Working-set budget of one lanes chunk (2.5 MiB, about one core's L2 where this was measured): the
+flat per-vertex loops are bound by cache bandwidth, so a chunk that spills to L3 runs them ~2.5x slower.
+A mesh too large for ``MAX_LANES`` lanes in budget gets ``MIN_LANES`` (its edge loop still gains)."""
+
+
+class _Prepared:
+    """Model arrays in the kernel's dtype and layout, built once per model; scratch reused across calls."""
+
+    def __init__(self, model: Model) -> None:
+        dt = model.float_dtype
+        terms = model.terms
+        if model.n_vertices >= 2**32:
+            raise ValueError("kernels: more than 2**32 vertices")
+        # Unsigned indices: numba emits no negative-index wrap-around code for them.
+        self.topo = (
+            np.ascontiguousarray(model.edges[:, 0], dtype=np.uint32),
+            np.ascontiguousarray(model.edges[:, 1], dtype=np.uint32),
+            np.ascontiguousarray(model.rest_length, dtype=dt),
+            np.ascontiguousarray(model.faces, dtype=np.uint32),
+        )
+        # Constants rounded to the model dtype, as NumPy rounds the reference's Python scalars.
+        consts = (model.ks, model.kd, -model.ks_shape, model.kd_shape, -model.gamma, -model.bulk_modulus_pa)
+        target = model.target_volume if terms.volume else 1.0
+        eps_length = SHAPE_DAMPING_EPS * model.bounding_radius
+        self.par = np.array([*consts, target, eps_length, 1.0 / 6.0, 1.0, 0.0], dtype=dt)
+        switches = [
+            terms.surface_springs,
+            terms.shape_springs,
+            terms.shape_springs and model.kd_shape > 0.0,
+            terms.node_damping,
+            terms.volume,
+        ]
+        # The last switch says whether a constant force (external or gravity) is added.
+        self.flags = {
+            has_f: np.array([*switches, has_f or terms.gravity], dtype=np.bool_) for has_f in (False, True)
+        }
+        mg = model.mass[:, None] * np.asarray(model.gravity, dtype=dt)
+        self.mg = np.ascontiguousarray(mg if terms.gravity else np.zeros_like(mg), dtype=dt)
+        self.rest = np.ascontiguousarray(model.rest_positions, dtype=dt)
+        self.inv_mass3 = np.ascontiguousarray(np.repeat(model.inv_mass[:, None], 3, axis=1), dtype=dt)
+        self.no_force = np.zeros((1, 1, 3), dtype=dt)
+        self.dtype = dt
+        self._lane_data: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._scratch: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
+        self._steps: tuple[float, FloatArray] = (float("nan"), np.zeros(4, dtype=dt))
+
+    def model_tuple(self, lanes: int, has_f: bool) -> tuple[Any, ...]:
+        """The kernel's model tuple (see ``_core``) for ``lanes`` lanes."""
+        rest, inv_mass = self.lane_data(lanes)
+        return (*self.topo, self.par, self.flags[has_f], self.mg, rest, inv_mass)
+
+    def lane_data(self, lanes: int) -> tuple[FloatArray, FloatArray]:
+        """Rest positions and 1/m broadcast to (N, 3, lanes)."""
+        if lanes not in self._lane_data:
+            shape = (*self.rest.shape, lanes)
+            self._lane_data[lanes] = (
+                np.ascontiguousarray(np.broadcast_to(self.rest[:, :, None], shape)),
+                np.ascontiguousarray(np.broadcast_to(self.inv_mass3[:, :, None], shape)),
+            )
+        return self._lane_data[lanes]
+
+    def scratch(self, chunks: int, lanes: int) -> tuple[FloatArray, FloatArray]:
+        """Buffers (chunks, 9, N, 3, lanes) and (chunks, 5, lanes), kept for the next call."""
+        key = (chunks, lanes)
+        if key not in self._scratch:
+            if len(self._scratch) > 4:  # batch sizes vary rarely; do not hoard memory
+                self._scratch.clear()
+            n = self.rest.shape[0]
+            self._scratch[key] = (
+                np.zeros((chunks, _core.N_BUFFERS, n, 3, lanes), dtype=self.dtype),
+                np.zeros((chunks, 5, lanes), dtype=self.dtype),
+            )
+        return self._scratch[key]
+
+    def steps(self, dt: float) -> FloatArray:
+        """h, h/2, h/6, 2 in the model dtype; (0.5 * h) and (h / 6.0) are Python floats in the reference."""
+        if self._steps[0] != dt:
+            self._steps = (dt, np.array([dt, 0.5 * dt, dt / 6.0, 2.0], dtype=self.dtype))
+        return self._steps[1]
+
+
+_PREPARED: weakref.WeakKeyDictionary[Model, _Prepared] = weakref.WeakKeyDictionary()
+
+
+def _prepared(model: Model) -> _Prepared:
+    prep = _PREPARED.get(model)
+    if prep is None:
+        prep = _PREPARED[model] = _Prepared(model)
+    return prep
+
+
+def layout(model: Model, batch_size: int, threads: int | None = None) -> tuple[str, int, int]:
+    """``(name, chunks, lanes)`` that :func:`advance` uses for ``batch_size`` environments."""
+    threads = nb.get_num_threads() if threads is None else threads
+    if -(-batch_size // threads) < MIN_LANES:
+        return "scalar", min(batch_size, threads), 1
+    bytes_per_lane = _core.N_BUFFERS * 3 * model.n_vertices * np.dtype(model.float_dtype).itemsize
+    most = MAX_LANES if MAX_LANES * bytes_per_lane <= CHUNK_BYTES else MIN_LANES
+    chunks = max(threads, -(-batch_size // most))
+    return "lanes", chunks, -(-batch_size // chunks)
+
+
+def _check(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None) -> None:
+    shape = (x.shape[0], model.n_vertices, 3)
+    for name, arr in (("x", x), ("v", v), ("f", f)):
+        if arr is None:
+            continue
+        if arr.shape != shape or arr.dtype != model.float_dtype or not arr.flags.c_contiguous:
+            raise ValueError(
+                f"kernels: {name} must be C-contiguous {model.dtype} {shape}, got {arr.dtype} {arr.shape}"
+            )
+
+
+def advance(
+    model: Model,
+    x: FloatArray,
+    v: FloatArray,
+    f: FloatArray | None,
+    dt: float,
+    substeps: int,
+    integrator: str,
+    *,
+    flush_denormals: bool = FLUSH_DENORMALS,
+) -> None:
+    """Advance ``x``, ``v`` (B, N, 3) in place by ``substeps`` steps of ``dt`` s under constant ``f``."""
+    scheme = SCHEMES.get(integrator)
+    if scheme is None:
+        raise ValueError(f"kernels: no kernel for integrator {integrator!r}; have {sorted(SCHEMES)}")
+    _check(model, x, v, f)
+    if not (x.flags.writeable and v.flags.writeable):
+        raise ValueError("kernels: x and v must be writeable")
+    prep = _prepared(model)
+    name, chunks, lanes = layout(model, x.shape[0]) if x.shape[0] > 1 else ("scalar", 1, 1)
+    bufs, small = prep.scratch(chunks, lanes)
+    run = _core.run_parallel if chunks > 1 else _core.run_serial
+    run(
+        x,
+        v,
+        prep.no_force if f is None else f,
+        f is not None,
+        prep.model_tuple(lanes, f is not None),
+        scheme,
+        prep.steps(float(dt)),
+        int(substeps),
+        bool(flush_denormals),
+        bufs,
+        small,
+        None if name == "lanes" else 1,
+    )
+
+
+def forces(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None = None) -> FloatArray:
+    """Total force (B, N, 3) in N as the kernel computes it (for tests against ``total_force``)."""
+    fdt = model.float_dtype
+    x = np.ascontiguousarray(x, dtype=fdt)
+    v = np.ascontiguousarray(v, dtype=fdt)
+    f = None if f is None else np.ascontiguousarray(np.broadcast_to(f, x.shape), dtype=fdt)
+    _check(model, x, v, f)
+    prep = _prepared(model)
+    bufs, small = prep.scratch(1, 1)
+    out = np.empty_like(x)
+    _core.forces(
+        x,
+        v,
+        prep.no_force if f is None else f,
+        f is not None,
+        prep.model_tuple(1, f is not None),
+        bufs[0],
+        small[0],
+        out,
+    )
+    return out
