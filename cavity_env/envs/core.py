@@ -167,6 +167,11 @@ def reset(
     idx = np.asarray(envs, dtype=np.int64).reshape(-1)
     if len(rngs) != idx.size:
         raise ValueError(f"reset: {len(rngs)} generators for {idx.size} envs")
+    if idx.size == 0:  # a vector env may ask to reset nobody
+        return {
+            key: np.zeros(0, dtype=bool if key in ("is_success", "unstable") else np.float64)
+            for key in RESET_INFO_KEYS
+        }
     scene, model = task.scene, task.model
     rest = model.rest_positions.astype(np.float64)
     sites = np.stack([probes.sample_sites(r, task.candidates, rest, scene.probes) for r in rngs])

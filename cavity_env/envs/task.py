@@ -203,13 +203,17 @@ def total_reward(terms: Mapping[str, FloatArray]) -> FloatArray:
     return out
 
 
-def _info_field(info: Any, key: str, shape: tuple[int, ...], dtype: Any) -> NDArray[Any]:
-    """``info[key]`` from one info dict, a dict of arrays, or a sequence/array of info dicts."""
+def _info_field(info: Any, key: str, shape: tuple[int, ...], dtype: Any, missing: Any) -> NDArray[Any]:
+    """``info[key]`` from one info dict, a dict of arrays, or a sequence/array of info dicts.
+
+    A dict without ``key`` gives ``missing``: SB3's HER passes empty dicts unless
+    ``copy_info_dict=True`` (see :func:`compute_reward`).
+    """
     if isinstance(info, Mapping):
-        value = np.asarray(info[key], dtype=dtype)
+        value = np.asarray(info.get(key, missing), dtype=dtype)
     elif isinstance(info, np.ndarray | Sequence):
-        value = np.asarray([i[key] for i in np.asarray(info, dtype=object).reshape(-1)], dtype=dtype)
-        value = value.reshape(np.shape(info))
+        flat = np.asarray(info, dtype=object).reshape(-1)
+        value = np.asarray([i.get(key, missing) for i in flat], dtype=dtype).reshape(np.shape(info))
     else:
         raise TypeError(f"info must be a dict or a sequence of dicts, got {type(info).__name__}")
     return np.broadcast_to(value, shape)
@@ -218,9 +222,12 @@ def _info_field(info: Any, key: str, shape: tuple[int, ...], dtype: Any) -> NDAr
 def compute_reward(task: Task, achieved: Any, desired: Any, info: Any) -> FloatArray:
     """Reward for goal vectors (..., 3 M), vectorised: HER relabels goals and calls this.
 
-    The goal-independent terms come from ``info``: ``action_effort`` and ``unstable``.
+    The goal-independent terms come from ``info``: ``action_effort`` and ``unstable``. An info without
+    them (SB3's ``HerReplayBuffer`` passes empty dicts unless ``copy_info_dict=True``) counts as no
+    effort and no divergence, so the relabelled reward is then its goal terms only; pass
+    ``copy_info_dict=True`` for the exact step reward.
     """
     err = goal_error_m(task, achieved, desired)
-    effort_value = _info_field(info, "action_effort", err.shape, np.float64)
-    unstable = _info_field(info, "unstable", err.shape, bool)
+    effort_value = _info_field(info, "action_effort", err.shape, np.float64, 0.0)
+    unstable = _info_field(info, "unstable", err.shape, bool, False)
     return total_reward(reward_terms(task, err, effort_value, unstable))

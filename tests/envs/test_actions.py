@@ -86,23 +86,22 @@ def test_out_of_range_action_is_clipped_and_reported() -> None:
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_random_and_extreme_actions_never_give_non_finite_observations(scenario: str) -> None:
-    """Thousands of steps of uniform-random actions and of every corner of the box stay finite and stable."""
+    """2,000 steps per scene of uniform-random actions and of every corner of the box, each corner held
+    for 5 steps, episodes of 200 steps (past max_steps: the raw env has no time limit): always finite,
+    never unstable."""
     env = make(scenario)
     dim = env.action_space.shape[0]
     corners = np.array(list(itertools.product([-1.0, 1.0], repeat=dim)), dtype=np.float32)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    steps = 0
-    for episode in range(24):
-        env.reset()
-        for t in range(env.task.scene.episode.max_steps):
-            if episode % 2:
-                action = corners[(t // 5 + episode) % len(corners)]  # hold each corner for 5 steps
-            else:
-                action = rng.uniform(-1, 1, dim).astype(np.float32)
-            obs, reward, terminated, _, info = env.step(action)
-            steps += 1
-            assert all(np.isfinite(v).all() for v in obs.values())
-            assert np.isfinite(reward)
-            assert not info["unstable"] and not terminated
-    assert steps >= 600 if scenario == "sphere" else steps >= 900
+    for t in range(2000):
+        if t % 200 == 0:
+            env.reset()
+        if (t // 200) % 2:
+            action = corners[(t // 5) % len(corners)]
+        else:
+            action = rng.uniform(-1, 1, dim).astype(np.float32)
+        obs, reward, terminated, _, info = env.step(action)
+        assert np.isfinite(obs["observation"]).all() and np.isfinite(obs["achieved_goal"]).all()
+        assert np.isfinite(reward) and obs in env.observation_space
+        assert not info["unstable"] and not terminated

@@ -89,3 +89,13 @@ def test_holding_success_terminates_when_asked() -> None:
             break
     assert terminated and not info["unstable"] and info["is_success"]
     assert counts[-3:] == [1, 2, 3]
+
+
+def test_resetting_no_env_is_a_no_op() -> None:
+    """reset with an empty list of envs returns empty info arrays and changes nothing."""
+    task = make().task
+    batch = core.new_batch(task, 2)
+    before = batch.obs.copy()
+    info = core.reset(task, batch, [], [])
+    assert set(info) == set(core.RESET_INFO_KEYS) and all(v.shape == (0,) for v in info.values())
+    assert np.array_equal(batch.obs, before)

@@ -84,3 +84,16 @@ def test_compute_reward_refuses_a_bad_info() -> None:
     obs, _ = env.reset(seed=0)
     with pytest.raises(TypeError, match="info must be a dict"):
         env.compute_reward(obs["achieved_goal"], obs["desired_goal"], 3.0)
+
+
+def test_compute_reward_with_empty_infos_keeps_the_goal_terms() -> None:
+    """Empty info dicts (SB3 HER's default) count as no effort and no divergence."""
+    env = make()
+    env.reset(seed=0)
+    obs, reward, _, _, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+    goal_only = env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {})
+    assert goal_only == pytest.approx(reward - info["reward_effort"] - info["reward_unstable"])
+    batch = env.compute_reward(
+        np.stack([obs["achieved_goal"]] * 2), np.stack([obs["desired_goal"]] * 2), [{}, {}]
+    )
+    assert np.array_equal(batch, [goal_only, goal_only])
