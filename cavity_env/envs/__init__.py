@@ -2,19 +2,28 @@
 
 from cavity_env.envs.core import Batch, check_action, new_batch, reset, step_batch
 from cavity_env.envs.reach import CavityReachEnv, load_task, make_reach_env
-from cavity_env.envs.task import REWARD_TERMS, Task, compute_reward, observation_layout
+from cavity_env.envs.task import (
+    REWARD_TERMS,
+    Task,
+    action_space,
+    compute_reward,
+    observation_layout,
+    observation_space,
+)
 
 __all__ = [
     "REWARD_TERMS",
     "Batch",
     "CavityReachEnv",
     "Task",
+    "action_space",
     "check_action",
     "compute_reward",
     "load_task",
     "make_reach_env",
     "new_batch",
     "observation_layout",
+    "observation_space",
     "reset",
     "step_batch",
 ]

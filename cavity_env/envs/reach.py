@@ -9,7 +9,6 @@ from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
 from cavity_env.envs import core
@@ -128,16 +127,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
         self.task = load_task(scenario, overrides)
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
-        bound = np.float32(T.OBS_LIMIT)
-        box = lambda n: spaces.Box(-bound, bound, shape=(n,), dtype=np.float32)  # noqa: E731
-        self.observation_space = spaces.Dict(
-            {
-                "observation": box(self.task.obs_dim),
-                "achieved_goal": box(self.task.goal_dim),
-                "desired_goal": box(self.task.goal_dim),
-            }
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.task.action_dim,), dtype=np.float32)
+        self.observation_space = T.observation_space(self.task)
+        self.action_space = T.action_space(self.task)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.task.scene.simulation.control_dt_s)}
         self._batch = core.new_batch(self.task, 1)
         self._renderer: Any = None

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from numpy.typing import NDArray
 
 from cavity_env.envs import goals, probes
@@ -114,6 +115,27 @@ class Task:
     def velocity_scale(self) -> float:
         """Factor turning a velocity (m/s) into length-scale units per control period."""
         return self.scene.simulation.control_dt_s / self.length_scale_m
+
+
+def observation_space(task: Task) -> spaces.Dict:
+    """One env's goal-conditioned observation space: float32 vectors bounded by :data:`OBS_LIMIT`."""
+    bound = np.float32(OBS_LIMIT)
+
+    def box(n: int) -> spaces.Box:
+        return spaces.Box(-bound, bound, shape=(n,), dtype=np.float32)
+
+    return spaces.Dict(
+        {
+            "observation": box(task.obs_dim),
+            "achieved_goal": box(task.goal_dim),
+            "desired_goal": box(task.goal_dim),
+        }
+    )
+
+
+def action_space(task: Task) -> spaces.Box:
+    """One env's action space: float32 in [-1, 1], K * P components (scaled to newtons inside)."""
+    return spaces.Box(-1.0, 1.0, shape=(task.action_dim,), dtype=np.float32)
 
 
 def observation_layout(task: Task) -> dict[str, slice]:

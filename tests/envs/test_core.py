@@ -99,3 +99,20 @@ def test_resetting_no_env_is_a_no_op() -> None:
     info = core.reset(task, batch, [], [])
     assert set(info) == set(core.RESET_INFO_KEYS) and all(v.shape == (0,) for v in info.values())
     assert np.array_equal(batch.obs, before)
+
+
+def test_observation_layout_names_every_part() -> None:
+    """The layout tiles the observation; its parts are the goal, velocities, sites, normals and forces."""
+    from cavity_env.envs import observation_layout
+
+    env = make("stomach")
+    env.reset(seed=0)
+    obs, *_ = env.step(np.full(env.action_space.shape, 0.7, dtype=np.float32))
+    task, layout = env.task, observation_layout(env.task)
+    assert sum(s.stop - s.start for s in layout.values()) == task.obs_dim == obs["observation"].size
+    part = {name: obs["observation"][s] for name, s in layout.items()}
+    assert np.array_equal(part["marker_displacement"], obs["achieved_goal"])
+    forces = env.batch.forces[0] / task.scene.probes.max_force_n
+    assert np.allclose(part["probe_force"], forces.reshape(-1), atol=1e-6)
+    assert np.allclose(part["probe_normal"], task.normals[env.batch.sites[0]].reshape(-1), atol=1e-6)
+    assert np.abs(part["probe_site"]).max() <= 1.0 + 1e-6  # rest positions over the bounding radius
