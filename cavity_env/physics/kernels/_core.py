@@ -43,46 +43,88 @@ EI, EJ, REST_LENGTH, FACES, PAR, FLAGS, MG, REST, INV_MASS = range(9)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
+def edges_one(x, v, ei, ej, rest_length, par, force):  # type: ignore[no-untyped-def]
+    """Eq. 2 for one environment, flat (3N,) arrays: each edge once, scattered to both ends.
+
+    Its own function, on flat arrays: inside the larger loop nest LLVM ran out of registers and
+    reloaded pointers and strides on every edge (~15 % slower).
+    """
+    ks, kd, one, zero = par[0], par[1], par[9], par[10]
+    for e in range(ei.shape[0]):
+        i = 3 * ei[e]
+        j = 3 * ej[e]
+        dx0 = x[i] - x[j]
+        dx1 = x[i + 1] - x[j + 1]
+        dx2 = x[i + 2] - x[j + 2]
+        length = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
+        inv = one / length if length > zero else zero  # the reference's _safe_unit
+        u0 = dx0 * inv
+        u1 = dx1 * inv
+        u2 = dx2 * inv
+        dvu = (v[i] - v[j]) * u0 + (v[i + 1] - v[j + 1]) * u1
+        m = ks * (length - rest_length[e]) + kd * (dvu + (v[i + 2] - v[j + 2]) * u2)
+        force[i] -= m * u0
+        force[i + 1] -= m * u1
+        force[i + 2] -= m * u2
+        force[j] += m * u0
+        force[j + 1] += m * u1
+        force[j + 2] += m * u2
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def edges_lanes(x, v, ei, ej, rest_length, par, force, small):  # type: ignore[no-untyped-def]
+    """Eq. 2 for a chunk of lanes (N, 3, L), vectorised across lanes; ``small`` (5, L) is scratch.
+
+    The same operations in the same order as :func:`edges_one`, lane by lane. The forces go through
+    ``small`` and a second loop: stores to ``force`` inside the first would stop LLVM vectorising it.
+    """
+    ks, kd, one, zero = par[0], par[1], par[9], par[10]
+    nl = x.shape[2]
+    for e in range(ei.shape[0]):
+        i = ei[e]
+        j = ej[e]
+        r = rest_length[e]
+        for lane in range(nl):
+            dx0 = x[i, 0, lane] - x[j, 0, lane]
+            dx1 = x[i, 1, lane] - x[j, 1, lane]
+            dx2 = x[i, 2, lane] - x[j, 2, lane]
+            length = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
+            inv = one / length if length > zero else zero
+            u0 = dx0 * inv
+            u1 = dx1 * inv
+            u2 = dx2 * inv
+            dvu = (v[i, 0, lane] - v[j, 0, lane]) * u0 + (v[i, 1, lane] - v[j, 1, lane]) * u1
+            m = ks * (length - r) + kd * (dvu + (v[i, 2, lane] - v[j, 2, lane]) * u2)
+            small[0, lane] = m * u0
+            small[1, lane] = m * u1
+            small[2, lane] = m * u2
+        for k in range(3):
+            for lane in range(nl):
+                force[i, k, lane] -= small[k, lane]
+                force[j, k, lane] += small[k, lane]
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
 def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyped-def]
     """Add the edge, volume and eq. 3 damping forces of one chunk to ``force``; ``small`` (5, L)."""
     par, flags, rest = mdl[PAR], mdl[FLAGS], mdl[REST]
-    ks, kd, kd_shape, neg_bulk, target_volume = par[0], par[1], par[3], par[5], par[6]
+    kd_shape, neg_bulk, target_volume = par[3], par[5], par[6]
     eps_length, sixth, one, zero = par[7], par[8], par[9], par[10]
     n = x.shape[0]
     nl = x.shape[2] if lanes is None else 1
-    if flags[0]:  # surface springs, eq. 2: each edge once, scattered to both ends
-        ei, ej, rest_length = mdl[EI], mdl[EJ], mdl[REST_LENGTH]
-        for e in range(ei.shape[0]):
-            i = ei[e]
-            j = ej[e]
-            r = rest_length[e]
-            for lane in range(nl):
-                dx0 = x[i, 0, lane] - x[j, 0, lane]
-                dx1 = x[i, 1, lane] - x[j, 1, lane]
-                dx2 = x[i, 2, lane] - x[j, 2, lane]
-                length = np.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2)
-                inv = one / length if length > zero else zero  # the reference's _safe_unit
-                u0 = dx0 * inv
-                u1 = dx1 * inv
-                u2 = dx2 * inv
-                dvu = (v[i, 0, lane] - v[j, 0, lane]) * u0 + (v[i, 1, lane] - v[j, 1, lane]) * u1
-                m = ks * (length - r) + kd * (dvu + (v[i, 2, lane] - v[j, 2, lane]) * u2)
-                if lanes is None:  # stores to force here would stop LLVM vectorising across lanes
-                    small[0, lane] = m * u0
-                    small[1, lane] = m * u1
-                    small[2, lane] = m * u2
-                else:  # one lane: scatter at once (a round trip through small costs ~20 %)
-                    force[i, 0, 0] -= m * u0
-                    force[i, 1, 0] -= m * u1
-                    force[i, 2, 0] -= m * u2
-                    force[j, 0, 0] += m * u0
-                    force[j, 1, 0] += m * u1
-                    force[j, 2, 0] += m * u2
-            if lanes is None:
-                for k in range(3):
-                    for lane in range(nl):
-                        force[i, k, lane] -= small[k, lane]
-                        force[j, k, lane] += small[k, lane]
+    if flags[0]:  # surface springs, eq. 2
+        if lanes is None:
+            edges_lanes(x, v, mdl[EI], mdl[EJ], mdl[REST_LENGTH], par, force, small)
+        else:
+            edges_one(
+                x.reshape(3 * n),
+                v.reshape(3 * n),
+                mdl[EI],
+                mdl[EJ],
+                mdl[REST_LENGTH],
+                par,
+                force.reshape(3 * n),
+            )
     if flags[4]:  # volume penalty: F = -K (V - V_t) / V_t * dV/dx, dV/dx = sum of x_b x x_c / 6
         faces = mdl[FACES]
         grad[:] = zero
