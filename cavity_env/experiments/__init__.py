@@ -1,23 +1,20 @@
 """Experiments over the physics and scene layers: the paper's press-release test and its studies.
 
-Pure computation returning dataclasses; figures live in :mod:`cavity_env.experiments.plots` (matplotlib,
-imported only when drawing), tables and files in :mod:`cavity_env.experiments.report`.
+Pure computation returning dataclasses (summary figures in :mod:`cavity_env.experiments.summary`).
+Figures live in :mod:`cavity_env.experiments.plots` (matplotlib, imported only when drawing), tables
+and files in :mod:`cavity_env.experiments.report`.
 """
 
 from cavity_env.experiments.press_release import (
     PLAIN,
-    RECOVERY_THRESHOLD,
     SHAPE_PRESERVING,
     VARIANTS,
     PressReleaseResult,
     PressSetup,
-    Summary,
     Trace,
     press_setup,
-    recovery_time,
     run_model,
     run_press_release,
-    summarize,
 )
 from cavity_env.experiments.studies import (
     CriticalForce,
@@ -28,6 +25,7 @@ from cavity_env.experiments.studies import (
     integrator_study,
     registered_integrators,
 )
+from cavity_env.experiments.summary import RECOVERY_THRESHOLD, Summary, recovery_time, summarize
 
 __all__ = [
     "PLAIN",

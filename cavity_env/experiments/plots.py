@@ -16,13 +16,13 @@ import numpy as np
 
 from cavity_env.experiments.press_release import (
     PLAIN,
-    RECOVERY_THRESHOLD,
     SHAPE_PRESERVING,
     VARIANTS,
     PressReleaseResult,
     PressSetup,
 )
 from cavity_env.experiments.studies import IntegratorStudy, SweepResult
+from cavity_env.experiments.summary import RECOVERY_THRESHOLD
 from cavity_env.physics.model import FloatArray, IntArray
 
 if TYPE_CHECKING:
@@ -175,8 +175,11 @@ def plot_snapshots(result: PressReleaseResult, path: Path) -> Path:
                 ax.set_xlabel(f"{_axis_name(u)} (m)", fontsize=8)
     axes[0][0].legend(fontsize=6, loc="upper left")
     normal = np.cross(u, w)
+    normal = normal if normal[np.argmax(np.abs(normal))] > 0 else -normal  # name the plane "x = c", not "-x"
+    offset = float(origin @ normal)
+    offset = 0.0 if abs(offset) < 1e-9 else offset
     fig.suptitle(
-        f"{setup.name}: section {_axis_name(normal)} = {float(origin @ normal):.3g} m through the pressed"
+        f"{setup.name}: section {_axis_name(normal)} = {offset:.3g} m through the pressed"
         f" patch; press {setup.force_n:g} N for {setup.release_s:g} s (grey dashed: rest shape)",
         fontsize=9,
     )
@@ -303,7 +306,7 @@ def plot_integrators(study: IntegratorStudy, path: Path) -> Path:
         if ok:
             ax.plot(*zip(*ok, strict=True), "o-", color=color, label=name, ms=4)
         if bad:
-            ax.plot(bad, [diverged_y] * len(bad), "x", color=color, ms=9, mew=2)
+            ax.plot(bad, [diverged_y] * len(bad), "x", color=color, ms=9, mew=2, label=None if ok else name)
     ax.set_xscale("log")
     ax.set_yscale("log")
     from matplotlib.ticker import NullLocator

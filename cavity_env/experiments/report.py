@@ -13,8 +13,6 @@ from cavity_env.experiments.press_release import (
     SHAPE_PRESERVING,
     VARIANTS,
     PressReleaseResult,
-    Summary,
-    summary_dict,
 )
 from cavity_env.experiments.studies import (
     PERMANENT_SET,
@@ -24,6 +22,7 @@ from cavity_env.experiments.studies import (
     permanent_set,
     recovers,
 )
+from cavity_env.experiments.summary import Summary, summary_dict
 
 LABELS = {PLAIN: "plain (a)", SHAPE_PRESERVING: "shape-preserving (b)"}
 """Row labels: the paper's figure 2 (a) without and (b) with shape-preserving springs."""

@@ -22,10 +22,10 @@ from cavity_env.experiments.press_release import (
     VARIANTS,
     Log,
     PressReleaseResult,
-    Summary,
     Trace,
     run_press_release,
 )
+from cavity_env.experiments.summary import Summary
 from cavity_env.physics.integrators import INTEGRATORS
 from cavity_env.physics.stability import stable_dt
 from cavity_env.scene import load_scene
