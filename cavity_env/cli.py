@@ -199,7 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
     from cavity_env.experiments.press_release import SHAPE_PRESERVING, VARIANTS
     from cavity_env.experiments.studies import DEFAULT_DTS_S, DEFAULT_FORCES_N
 
-    parser = argparse.ArgumentParser(prog="cavity-env", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="cavity-env",
+        description="The paper's press-release experiment on both models, a force sweep, integrators.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     setters = {"action": "append", "default": [], "metavar": "KEY=VALUE"}
     set_help = "override a scene key, e.g. press.force_n=1.0 (repeatable)"
