@@ -105,18 +105,19 @@ def test_float32_runs_in_float32_and_agrees_with_float64(integrator: str, rng) -
 @pytest.mark.parametrize("integrator", KERNEL_INTEGRATORS)
 def test_batch_equals_single_runs_bit_for_bit(integrator: str, rng) -> None:
     """Bit-identical, not merely close: environments never share arithmetic, both layouts run the same
-    IEEE operations in the same order, and no fast-math lets LLVM fuse or reorder them differently in
-    the vectorised (lanes) and the scalar code. The second batch size takes the lanes layout."""
+    IEEE operations in the same order, and without fast-math LLVM may not fuse or reorder them
+    differently in the vectorised (lanes) and the scalar code. Batch 5 takes the scalar layout, the
+    others the lanes layout, the last with more chunks than threads and a padded chunk."""
     model = _model(Terms(gravity=True, volume=True))
-    lanes_batch = kernels.MIN_LANES * numba.get_num_threads() + 3
-    assert kernels.layout(model, 5)[0] == "scalar"
-    assert kernels.layout(model, lanes_batch)[0] == "lanes"
-    x, v = _state(model, rng, batch=lanes_batch)
+    threads = numba.get_num_threads()
+    batches = (5, kernels.MIN_LANES * threads + 3, 2 * kernels.MAX_LANES * threads + 5)
+    assert [kernels.layout(model, b)[0] for b in batches] == ["scalar", "lanes", "lanes"]
+    x, v = _state(model, rng, batch=batches[-1])
     f = 0.01 * rng.standard_normal(x.shape)
-    singles = [_step(model, x[b : b + 1], v[b : b + 1], f[b : b + 1], integrator, "numba") for b in range(6)]
-    for batch in (5, lanes_batch):
+    for batch in batches:
         out = _step(model, x[:batch], v[:batch], f[:batch], integrator, "numba")
-        for b, single in enumerate(singles[: min(batch, len(singles))]):
+        for b in (0, 1, 2, batch - 2, batch - 1):
+            single = _step(model, x[b : b + 1], v[b : b + 1], f[b : b + 1], integrator, "numba")
             assert out.x[b].tobytes() == single.x[0].tobytes()
             assert out.v[b].tobytes() == single.v[0].tobytes()
 

@@ -108,16 +108,16 @@ class _Prepared:
             )
         return self._lane_data[lanes]
 
-    def scratch(self, chunks: int, lanes: int) -> tuple[FloatArray, FloatArray]:
-        """Buffers (chunks, 9, N, 3, lanes) and (chunks, 5, lanes), kept for the next call."""
-        key = (chunks, lanes)
+    def scratch(self, slots: int, lanes: int) -> tuple[FloatArray, FloatArray]:
+        """Buffers (slots, 9, N, 3, lanes) and (slots, 5, lanes), kept for the next call."""
+        key = (slots, lanes)
         if key not in self._scratch:
             if len(self._scratch) > 4:  # batch sizes vary rarely; do not hoard memory
                 self._scratch.clear()
             n = self.rest.shape[0]
             self._scratch[key] = (
-                np.zeros((chunks, _core.N_BUFFERS, n, 3, lanes), dtype=self.dtype),
-                np.zeros((chunks, 5, lanes), dtype=self.dtype),
+                np.zeros((slots, _core.N_BUFFERS, n, 3, lanes), dtype=self.dtype),
+                np.zeros((slots, 5, lanes), dtype=self.dtype),
             )
         return self._scratch[key]
 
@@ -179,9 +179,11 @@ def advance(
     if not (x.flags.writeable and v.flags.writeable):
         raise ValueError("kernels: x and v must be writeable")
     prep = _prepared(model)
-    name, chunks, lanes = layout(model, x.shape[0]) if x.shape[0] > 1 else ("scalar", 1, 1)
-    bufs, small = prep.scratch(chunks, lanes)
-    run = _core.run_parallel if chunks > 1 else _core.run_serial
+    threads = nb.get_num_threads() if x.shape[0] > 1 else 1
+    name, chunks, lanes = layout(model, x.shape[0], threads)
+    slots = min(chunks, threads)  # buffers per thread, not per chunk: chunks beyond threads queue
+    bufs, small = prep.scratch(slots, lanes)
+    run = _core.run_parallel if slots > 1 else _core.run_serial
     run(
         x,
         v,

@@ -293,18 +293,24 @@ def run_serial(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes
 
 @nb.njit(parallel=True, **OPTIONS)  # type: ignore[misc]
 def run_parallel(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes):  # type: ignore[no-untyped-def]
-    """Chunks on numba's threads, one set of buffers each; no two threads touch one environment."""
-    chunks = bufs.shape[0]
+    """Work split over ``bufs.shape[0]`` slots, one per thread with its own buffers, statically.
+
+    One-lane layout: slot s runs a contiguous run of environments. Lanes: slot s runs chunks s,
+    s + slots, ... of ``L`` environments each. No two threads ever touch one environment.
+    """
+    slots = bufs.shape[0]
     nenv = x.shape[0]
-    for c in nb.prange(chunks):
+    for s in nb.prange(slots):
         old = get_mxcsr()  # MXCSR is per-thread state
         if ftz:
             set_mxcsr(old | FTZ_DAZ)
         if lanes is None:
-            run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[c], small[c], c * bufs.shape[4], lanes)
+            nl = bufs.shape[4]
+            for c in range(s, (nenv + nl - 1) // nl, slots):
+                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], c * nl, lanes)
         else:
-            for b in range(c * nenv // chunks, (c + 1) * nenv // chunks):
-                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[c], small[c], b, lanes)
+            for b in range(s * nenv // slots, (s + 1) * nenv // slots):
+                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], b, lanes)
         set_mxcsr(old)
 
 
