@@ -1,0 +1,75 @@
+"""Vector envs for training: the chosen backend, optional flattening, episode statistics, normalisation.
+
+``vec_env = "native"`` uses the batched core through the SB3 adapter ``agents.sb3_vec`` (one
+physics call for all envs); ``"dummy"`` and ``"subproc"`` are SB3's vector envs of single
+``CavityReach-v0`` envs. All three give the same transitions for the same seeds (the adapter's
+tests check it against ``DummyVecEnv``). Every backend is wrapped the same way afterwards:
+flattened observations for ``MlpPolicy``, :class:`~stable_baselines3.common.vec_env.VecMonitor`
+(episode return, length and ``is_success``, which SB3 logs as ``rollout/success_rate``), then
+``VecNormalize`` when asked.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+from gymnasium.wrappers import FlattenObservation
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor, VecNormalize
+
+import cavity_env  # noqa: F401  (registers CavityReach-v0)
+from agents.config import TrainConfig
+
+ENV_ID = "CavityReach-v0"
+
+
+def native_available() -> bool:
+    """Whether the native SB3 adapter (``agents/sb3_vec.py``) is installed in this checkout."""
+    return importlib.util.find_spec("agents.sb3_vec") is not None
+
+
+def make_env(scenario: str, flatten: bool = False) -> gym.Env[Any, Any]:
+    """One ``CavityReach-v0`` env of ``scenario`` (its TimeLimit included), flattened if asked."""
+    env: gym.Env[Any, Any] = gym.make(ENV_ID, scenario=scenario)
+    return FlattenObservation(env) if flatten else env
+
+
+def _native_vec_env(config: TrainConfig, n_envs: int, flatten: bool) -> VecEnv:
+    """The batched core as an SB3 VecEnv (``agents.sb3_vec.make_sb3_vec_env``), unmonitored."""
+    if not native_available():
+        raise RuntimeError(
+            "vec_env = 'native' needs agents/sb3_vec.py (the native vector env's SB3 adapter), which this"
+            " checkout does not have; use --vec-env dummy or subproc"
+        )
+    from agents.sb3_vec import make_sb3_vec_env
+
+    return make_sb3_vec_env(config.scenario, num_envs=n_envs, flatten=flatten, monitor=False)
+
+
+def make_vec_env(config: TrainConfig, n_envs: int | None = None) -> VecEnv:
+    """The training vector env of ``config``: backend, flattening, VecMonitor (not yet normalised)."""
+    n = config.n_envs if n_envs is None else n_envs
+    flat = config.policy == "MlpPolicy"
+    venv: VecEnv
+    if config.vec_env == "native":
+        venv = _native_vec_env(config, n, flat)
+    else:
+        factory = partial(make_env, config.scenario, flat)
+        cls = DummyVecEnv if config.vec_env == "dummy" else SubprocVecEnv
+        venv = cls([factory] * n)
+    return VecMonitor(venv, info_keywords=("is_success",))
+
+
+def normalize(config: TrainConfig, venv: VecEnv) -> VecEnv:
+    """``venv`` in a fresh ``VecNormalize`` if the config normalises anything, else as it is."""
+    if not (config.normalize_obs or config.normalize_reward):
+        return venv
+    return VecNormalize(
+        venv,
+        norm_obs=config.normalize_obs,
+        norm_reward=config.normalize_reward,
+        clip_obs=config.clip_obs,
+        gamma=config.gamma,
+    )

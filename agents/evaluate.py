@@ -1,0 +1,208 @@
+"""Evaluate a policy on a fixed set of episodes: ``python -m agents.evaluate``.
+
+Episode ``i`` of an evaluation resets the env with seed ``seed + i`` (``seed`` defaults to
+:data:`EVAL_SEED`, far from the small training seeds), so every policy, every training seed and
+every periodic evaluation during training meets the same probe sites and goals.
+
+Per episode: success (the goal is reached at the episode's last step), the final RMS goal error,
+the mean effort (``info["action_effort"]``, mean over probes of ``(|F| / max_force_n)^2``), the
+first step at which the goal was reached, the return. With ``--json`` the last stdout line is one
+JSON object (:func:`summarize`'s keys; other tools read it, so its keys only ever grow)::
+
+    python -m agents.evaluate --scenario sphere --policy expert --episodes 50 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.envs import make_env
+from agents.policies import Policy, make_policy
+from cavity_env.scene import DEFAULT_SCENARIO
+
+EVAL_SEED = 1_000_000
+"""First evaluation seed; episode ``i`` uses ``EVAL_SEED + i``."""
+
+JSON_KEYS = (
+    "scenario",
+    "policy",
+    "episodes",
+    "seed",
+    "success_rate",
+    "success_rate_ci95",
+    "goal_error_mm",
+    "goal_error_mm_ci95",
+    "effort",
+    "reached_rate",
+    "steps_to_success",
+    "return",
+    "unstable_rate",
+    "wall_s",
+)
+"""Keys of the ``--json`` object, in order; ``*_ci95`` are half-widths over the episodes."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Outcome of one evaluation episode."""
+
+    seed: int
+    """Reset seed."""
+    success: bool
+    """Goal reached at the last step."""
+    goal_error_m: float
+    """RMS marker error at the last step, m."""
+    effort: float
+    """Mean over steps of ``info["action_effort"]`` (unitless, 0..1 per probe)."""
+    first_success_step: int
+    """First step (1-based) at which the goal was reached; 0 if never."""
+    steps: int
+    """Steps taken."""
+    episode_return: float
+    """Undiscounted sum of rewards."""
+    unstable: bool
+    """The episode ended by divergence."""
+
+
+def eval_seeds(episodes: int, seed: int = EVAL_SEED) -> list[int]:
+    """The fixed reset seeds of an evaluation of ``episodes`` episodes."""
+    return [seed + i for i in range(episodes)]
+
+
+def run_episode(env: gym.Env[Any, Any], policy: Policy, seed: int) -> Episode:
+    """One episode from ``env.reset(seed=seed)`` to termination or truncation."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(obs, seed)
+    efforts: list[float] = []
+    first, steps, total = 0, 0, 0.0
+    info: dict[str, Any] = {}
+    done = False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        steps += 1
+        total += float(reward)
+        efforts.append(float(info["action_effort"]))
+        if info["is_success"] and not first:
+            first = steps
+        done = terminated or truncated
+    return Episode(
+        seed=seed,
+        success=bool(info["is_success"]),
+        goal_error_m=float(info["goal_error_m"]),
+        effort=float(np.mean(efforts)),
+        first_success_step=first,
+        steps=steps,
+        episode_return=total,
+        unstable=bool(info["unstable"]),
+    )
+
+
+def run_episodes(env: gym.Env[Any, Any], policy: Policy, seeds: list[int]) -> list[Episode]:
+    """Episodes on each of ``seeds``, in order."""
+    return [run_episode(env, policy, s) for s in seeds]
+
+
+def ci95(values: Any) -> float:
+    """Half-width of a normal-approximation 95 % interval of the mean (0 for fewer than 2 values)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return 0.0
+    return float(1.96 * v.std(ddof=1) / math.sqrt(v.size))
+
+
+def summarize(
+    episodes: list[Episode], scenario: str, policy: str, seed: int, wall_s: float
+) -> dict[str, Any]:
+    """The evaluation summary (:data:`JSON_KEYS`): rates 0..1, errors in mm, means over episodes."""
+    success = np.array([e.success for e in episodes], dtype=np.float64)
+    error_mm = np.array([e.goal_error_m for e in episodes]) * 1e3
+    first = np.array([e.first_success_step for e in episodes])
+    reached = first > 0
+    out = {
+        "scenario": scenario,
+        "policy": policy,
+        "episodes": len(episodes),
+        "seed": seed,
+        "success_rate": float(success.mean()),
+        "success_rate_ci95": ci95(success),
+        "goal_error_mm": float(error_mm.mean()),
+        "goal_error_mm_ci95": ci95(error_mm),
+        "effort": float(np.mean([e.effort for e in episodes])),
+        "reached_rate": float(reached.mean()),
+        # Mean first step at which the goal was reached, over the episodes that reached it (None if none).
+        "steps_to_success": float(first[reached].mean()) if reached.any() else None,
+        "return": float(np.mean([e.episode_return for e in episodes])),
+        "unstable_rate": float(np.mean([e.unstable for e in episodes])),
+        "wall_s": round(wall_s, 3),
+    }
+    assert tuple(out) == JSON_KEYS
+    return out
+
+
+def evaluate(
+    policy_spec: str, scenario: str = DEFAULT_SCENARIO, episodes: int = 50, seed: int = EVAL_SEED
+) -> tuple[dict[str, Any], list[Episode]]:
+    """Evaluate ``ppo:PATH`` / ``random`` / ``zero`` / ``expert`` on ``scenario``: (summary, episodes)."""
+    env = make_env(scenario)
+    try:
+        policy = make_policy(policy_spec, env)
+        start = time.perf_counter()
+        results = run_episodes(env, policy, eval_seeds(episodes, seed))
+        wall = time.perf_counter() - start
+    finally:
+        env.close()
+    return summarize(results, scenario, policy_spec, seed, wall), results
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scene name (default: %(default)s)")
+    p.add_argument(
+        "--policy", required=True, help="ppo:PATH (run folder or model .zip), random, zero or expert"
+    )
+    p.add_argument("--episodes", type=int, default=50, help="episodes (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help="first evaluation seed (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary as the last stdout line")
+    p.add_argument("--episodes-out", help="also write every episode's outcome to this JSON file")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        summary, results = evaluate(args.policy, args.scenario, args.episodes, args.seed)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.episodes_out:
+        with open(args.episodes_out, "w") as f:
+            json.dump([asdict(e) for e in results], f, indent=1)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        steps = summary["steps_to_success"]
+        print(
+            f"{summary['scenario']} {summary['policy']}: success {summary['success_rate']:.0%}"
+            f" ± {summary['success_rate_ci95']:.0%}, final goal error {summary['goal_error_mm']:.3f}"
+            f" ± {summary['goal_error_mm_ci95']:.3f} mm, effort {summary['effort']:.3f}, steps to success"
+            f" {'-' if steps is None else f'{steps:.1f}'} ({summary['episodes']} episodes,"
+            f" {summary['wall_s']:.1f} s)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,257 @@
+"""The results table and learning curves of trained runs against the reference policies.
+
+``python -m agents.report --runs runs/agents --episodes 100 --out benchmarks/results``:
+
+* evaluates every run's final model (``<runs>/<scenario>/seed*/``) and the references (random,
+  zero force, expert) on the same fixed evaluation seeds (cached beside the runs as JSON);
+* PPO rows: mean over training seeds of each seed's evaluation mean, with a 95 % confidence
+  interval from Student's t over the seeds; reference rows (no training seed): mean over the
+  evaluation episodes with a normal-approximation 95 % interval;
+* episodes to success: training episodes until a periodic evaluation first reached
+  ``--target`` success (per seed; "not reached" counts are stated);
+* training cost per seed: wall-clock time (evaluations excluded), CPU time, env steps per second;
+* writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
+  (success rate and goal error against env steps, mean over seeds with a min-max band).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.callbacks import read_curve
+from agents.evaluate import EVAL_SEED, evaluate
+
+REFERENCES = ("expert", "random", "zero")
+SCENARIO_ORDER = ("sphere", "stomach", "colon", "balloon")
+
+
+def t_ci95(values: Any) -> float:
+    """Half-width of Student's t 95 % interval of the mean of a few values (0 for fewer than 2)."""
+    from scipy.stats import t
+
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return 0.0
+    return float(t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+
+
+def cached_eval(path: Path, policy: str, scenario: str, episodes: int, refresh: bool) -> dict[str, Any]:
+    """The evaluation summary stored at ``path``, or a fresh one (then stored)."""
+    if path.exists() and not refresh:
+        stored: dict[str, Any] = json.loads(path.read_text())
+        if stored.get("episodes") == episodes and stored.get("seed") == EVAL_SEED:
+            return stored
+    print(f"  evaluating {policy} on {scenario} ({episodes} episodes)", file=sys.stderr, flush=True)
+    summary, _ = evaluate(policy, scenario, episodes)
+    path.write_text(json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def episodes_to_success(curve: list[dict[str, float]], target: float) -> float | None:
+    """Training episodes at the first periodic evaluation with success >= ``target`` (None if never)."""
+    for row in curve:
+        if row["success_rate"] >= target:
+            return row["episodes"]
+    return None
+
+
+def scenario_runs(runs_dir: Path, scenario: str) -> list[Path]:
+    """Run folders of a scenario that finished (hold ``metadata.json``), by seed."""
+    found = [p.parent for p in (runs_dir / scenario).glob("seed*/metadata.json")]
+    return sorted(found, key=lambda p: int(p.name.removeprefix("seed")))
+
+
+def summarize_scenario(
+    runs_dir: Path, scenario: str, episodes: int, target: float, refresh: bool
+) -> dict[str, Any]:
+    """Every number of one scenario's rows."""
+    runs = scenario_runs(runs_dir, scenario)
+    seeds: list[dict[str, Any]] = []
+    for run in runs:
+        meta = json.loads((run / "metadata.json").read_text())
+        final = cached_eval(run / f"final_eval_{episodes}.json", f"ppo:{run}", scenario, episodes, refresh)
+        curve = read_curve(run / "eval_curve.csv")
+        seeds.append(
+            {
+                "seed": meta["seed"],
+                "run": str(run),
+                "eval": final,
+                "timesteps": meta["timesteps"],
+                "train_wall_s": meta["train_wall_s"],
+                "cpu_s": meta["cpu_s"],
+                "env_steps_per_s": meta["env_steps_per_s"],
+                "episodes_to_success": episodes_to_success(curve, target),
+                "curve": curve,
+            }
+        )
+    references = {
+        name: cached_eval(
+            runs_dir / scenario / f"reference_{name}_{episodes}.json", name, scenario, episodes, refresh
+        )
+        for name in REFERENCES
+    }
+    return {
+        "scenario": scenario,
+        "episodes": episodes,
+        "target": target,
+        "ppo": seeds,
+        "references": references,
+    }
+
+
+def _pm(mean: float, half: float, digits: int, scale: float = 1.0, suffix: str = "") -> str:
+    return f"{mean * scale:.{digits}f} ± {half * scale:.{digits}f}{suffix}"
+
+
+def ppo_row(s: dict[str, Any]) -> dict[str, str]:
+    """Table cells of the PPO row of a scenario (mean ± t-interval over seeds)."""
+    evals = [r["eval"] for r in s["ppo"]]
+
+    def col(key: str) -> tuple[float, float]:
+        v = [e[key] for e in evals if e[key] is not None]
+        return (float(np.mean(v)), t_ci95(v)) if v else (math.nan, 0.0)
+
+    reached = [r["episodes_to_success"] for r in s["ppo"] if r["episodes_to_success"] is not None]
+    n = len(s["ppo"])
+    ets = (
+        f"{np.mean(reached):.0f}" + (f" ({len(reached)}/{n} seeds)" if len(reached) < n else "")
+        if reached
+        else f"not reached (0/{n})"
+    )
+    wall = [r["train_wall_s"] for r in s["ppo"]]
+    cpu = [r["cpu_s"] for r in s["ppo"]]
+    rate = [r["env_steps_per_s"] for r in s["ppo"]]
+    return {
+        "policy": f"PPO ({n} seeds)",
+        "success": _pm(*col("success_rate"), 0, 100, " %"),
+        "error": _pm(*col("goal_error_mm"), 3),
+        "effort": _pm(*col("effort"), 3),
+        "steps": _pm(*col("steps_to_success"), 1),
+        "episodes": ets,
+        "budget": f"{int(np.mean([r['timesteps'] for r in s['ppo']])):,} steps",
+        "wall": f"{np.mean(wall):.0f} s ({np.mean(cpu):.0f} CPU s)",
+        "rate": f"{np.mean(rate):.0f}",
+    }
+
+
+def reference_row(name: str, e: dict[str, Any]) -> dict[str, str]:
+    """Table cells of a reference policy (mean ± normal interval over evaluation episodes)."""
+    steps = e["steps_to_success"]
+    return {
+        "policy": name,
+        "success": _pm(e["success_rate"], e["success_rate_ci95"], 0, 100, " %"),
+        "error": _pm(e["goal_error_mm"], e["goal_error_mm_ci95"], 3),
+        "effort": f"{e['effort']:.3f}",
+        "steps": "-" if steps is None else f"{steps:.1f}",
+        "episodes": "-",
+        "budget": "-",
+        "wall": "-",
+        "rate": "-",
+    }
+
+
+COLUMNS = (
+    ("policy", "policy"),
+    ("success", "success rate"),
+    ("error", "final goal error (mm)"),
+    ("effort", "effort"),
+    ("steps", "steps to success"),
+    ("episodes", "episodes to success"),
+    ("budget", "training budget / seed"),
+    ("wall", "training wall-clock / seed"),
+    ("rate", "env-steps/s"),
+)
+
+
+def markdown(results: list[dict[str, Any]], header: str) -> str:
+    """The results table of every scenario, in Markdown."""
+    lines = [header, ""]
+    for s in results:
+        lines += [f"### {s['scenario']}", ""]
+        lines.append("| " + " | ".join(title for _, title in COLUMNS) + " |")
+        lines.append("|" + "---|" * len(COLUMNS))
+        rows = ([ppo_row(s)] if s["ppo"] else []) + [reference_row(n, s["references"][n]) for n in REFERENCES]
+        for row in rows:
+            lines.append("| " + " | ".join(row[key] for key, _ in COLUMNS) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
+    """Success rate and goal error against env steps per scenario: seed mean, min-max band, references."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [s for s in results if s["ppo"]]
+    fig, axes = plt.subplots(len(shown), 2, figsize=(10, 2.8 * len(shown)), squeeze=False)
+    colors = {"expert": "tab:green", "random": "tab:orange", "zero": "tab:gray"}
+    for row, s in zip(axes, shown, strict=True):
+        curves = [r["curve"] for r in s["ppo"]]
+        grid = np.unique(np.concatenate([[c["timesteps"] for c in curve] for curve in curves]))
+        for ax, key, scale, label in (
+            (row[0], "success_rate", 100.0, "success rate (%)"),
+            (row[1], "goal_error_mm", 1.0, "final goal error (mm)"),
+        ):
+            ys = np.array(
+                [np.interp(grid, [c["timesteps"] for c in cv], [c[key] * scale for c in cv]) for cv in curves]
+            )
+            ax.plot(grid, ys.mean(axis=0), color="tab:blue", label=f"PPO (mean of {len(curves)} seeds)")
+            ax.fill_between(
+                grid, ys.min(axis=0), ys.max(axis=0), color="tab:blue", alpha=0.2, label="min-max"
+            )
+            for name in REFERENCES:
+                ax.axhline(s["references"][name][key] * scale, color=colors[name], ls="--", lw=1, label=name)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel(label)
+            ax.set_title(s["scenario"])
+            ax.grid(alpha=0.3)
+        row[1].set_yscale("log")
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _strip(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Results without the bulky per-row curves (kept in the runs) for ``agents.json``."""
+    return [{**s, "ppo": [{k: v for k, v in r.items() if k != "curve"} for r in s["ppo"]]} for s in results]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    p = argparse.ArgumentParser(prog="python -m agents.report", description=__doc__.split("\n\n")[0])
+    p.add_argument(
+        "--runs", type=Path, default=Path("runs/agents"), help="folder of runs (default %(default)s)"
+    )
+    p.add_argument("--scenarios", nargs="*", help="scenarios (default: every one with runs)")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default %(default)s)")
+    p.add_argument("--target", type=float, default=0.8, help="success rate for episodes-to-success")
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results"), help="output folder")
+    p.add_argument("--header", default="", help="text above the tables (budgets, machine, commands)")
+    p.add_argument("--refresh", action="store_true", help="re-evaluate even where a cached result exists")
+    args = p.parse_args(argv)
+    names = args.scenarios or [n for n in SCENARIO_ORDER if (args.runs / n).is_dir()]
+    results = []
+    for name in names:
+        print(f"{name}:", file=sys.stderr, flush=True)
+        results.append(summarize_scenario(args.runs, name, args.episodes, args.target, args.refresh))
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = markdown(results, args.header)
+    (args.out / "agents.md").write_text(table + "\n")
+    (args.out / "agents.json").write_text(json.dumps(_strip(results), indent=1) + "\n")
+    plot_curves(results, args.out / "agents_curve.png")
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
