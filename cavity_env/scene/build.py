@@ -6,16 +6,18 @@ masses lumped, and the step checked against the integrator's stable-step estimat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from cavity_env.mesh import MeshError, SurfaceMesh, build_topology, cap_vertices, load_mesh, primitive
 from cavity_env.physics.model import IntArray, Model
+from cavity_env.physics.presets import resolve_preset
 from cavity_env.physics.stability import TopMode, stable_dt, top_mode
 from cavity_env.scene.schema import SceneError
-from cavity_env.scene.spec import Scene
+from cavity_env.scene.spec import IntegratorName, Scene
 
 
 @dataclass(frozen=True, eq=False)
@@ -23,6 +25,7 @@ class BuiltScene:
     """A scene with its mesh, physics model and stability figures."""
 
     scene: Scene
+    """The scene as built: with a ``[simulation] preset``, its integrator, options and step resolved."""
     mesh: SurfaceMesh
     model: Model
     top_mode: TopMode
@@ -93,11 +96,43 @@ def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
     )
 
 
+MAX_SUBSTEPS = 100_000
+"""Most physics steps per control period a preset may resolve to (the schema's bound on substeps)."""
+
+
+def apply_preset(scene: Scene, model: Model, mode: TopMode) -> Scene:
+    """The scene with its ``[simulation] preset`` resolved for ``model`` (unchanged when "none").
+
+    The preset replaces integrator, options, dt_s and substeps; the control period dt_s x substeps
+    of the file is kept (see :func:`cavity_env.physics.presets.resolve_preset`).
+    """
+    sim = scene.simulation
+    if sim.preset == "none":
+        return scene
+    try:
+        step = resolve_preset(sim.preset, model, sim.control_dt_s, mode)
+    except ValueError as err:
+        raise SceneError(f"{scene.source}: [simulation] preset = {sim.preset!r}: {err}") from err
+    if step.substeps > MAX_SUBSTEPS:
+        raise SceneError(
+            f"{scene.source}: [simulation] preset = {sim.preset!r}: needs {step.substeps} steps of"
+            f" {step.dt_s:.3g} s per control period of {sim.control_dt_s:g} s (allowed <= {MAX_SUBSTEPS});"
+            " shorten the control period (dt_s x substeps) or soften the material"
+        )
+    integrator = cast(IntegratorName, step.integrator)  # every preset names a registered integrator
+    resolved = replace(
+        sim, integrator=integrator, options=dict(step.options), dt_s=step.dt_s, substeps=step.substeps
+    )
+    return replace(scene, simulation=resolved)
+
+
 def build_scene(scene: Scene) -> BuiltScene:
-    """Build the scene and refuse a step beyond the stable-step estimate unless overridden."""
+    """Build the scene, resolve its preset, and refuse a step beyond the stable-step estimate unless
+    overridden."""
     mesh = build_mesh(scene)
     model = build_model(scene, mesh)
     mode = top_mode(model)
+    scene = apply_preset(scene, model, mode)
     sim = scene.simulation
     limit = stable_dt(model, sim.integrator, mode)
     if sim.dt_s > limit and not sim.allow_unstable_dt:

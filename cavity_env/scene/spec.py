@@ -15,6 +15,8 @@ from cavity_env.scene.schema import spec
 
 Vec3 = tuple[float, float, float]
 IntegratorName = Literal["explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk"]
+PresetChoice = Literal["none", "fast", "balanced", "accurate"]
+"""``[simulation] preset``: "none" or a name of :data:`cavity_env.physics.presets.PRESETS`."""
 
 
 @dataclass(frozen=True)
@@ -69,9 +71,22 @@ class SupportSpec:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """``[simulation]``: integrator, steps and precision."""
+    """``[simulation]``: integrator, steps and precision.
 
-    integrator: IntegratorName = spec("rk4", doc="Time integrator (rk4 is the paper's).")
+    With ``preset`` set, :func:`~cavity_env.scene.build.build_scene` replaces ``integrator``,
+    ``options``, ``dt_s`` and ``substeps`` by the preset's: ``dt_s * substeps`` (the control period) is
+    kept and split into the fewest equal steps no longer than the preset's fraction of the stable-step
+    estimate. The built scene (``BuiltScene.scene``) carries the resolved values.
+    """
+
+    preset: PresetChoice = spec(
+        "none",
+        doc="Speed/accuracy preset (fast, balanced, accurate; see docs/tradeoff.md) or none. When set, it"
+        " replaces integrator, options and the physics step at build; dt_s x substeps stays the control"
+        " period, split into the fewest equal steps within the preset's fraction of the stable-step"
+        " estimate.",
+    )
+    integrator: IntegratorName = spec("rk4", doc="Time integrator (rk4 is the paper's); see preset.")
     dt_s: float = spec(5e-4, doc="Physics step.", unit="s", gt=0.0, le=0.1)
     substeps: int = spec(20, doc="Physics steps per control period (env step).", ge=1, le=100_000)
     backend: Literal["auto", "numpy", "numba"] = spec("auto", doc="Force/integrator implementation.")

@@ -1,0 +1,122 @@
+"""Named speed/accuracy presets: an integrator and a step rule, measured by ``benchmarks/tradeoff.py``.
+
+A preset names an integrator and a fraction of that integrator's stable-step estimate
+(:func:`~cavity_env.physics.stability.stable_dt`) for the model at hand. :func:`resolve_preset` turns
+it into a step for a given control period: the fewest equal physics steps, each no longer than the
+fraction times the estimate, that fill the period exactly. So the control period (what an agent sees)
+never changes; only how finely it is simulated. Because the step follows the model's own estimate,
+the same preset stays stable and keeps its accuracy across mesh sizes, stiffness and mass.
+
+The figures quoted for each preset are the study's (``benchmarks/results/tradeoff.md``, 2 cores):
+*error* is the largest RMS vertex distance to a converged RK4 reference over the run, divided by the
+largest RMS displacement from rest (0.01 = 1 % of the motion), worst over every mesh (162-10242
+vertices), stiffness level (ks = 50-5000 N/m) and workload (press-release, a reach episode) measured;
+*cost* is wall seconds of stepping per simulated second on the paper's 642-vertex sphere.
+
+| preset | integrator | step | worst error | cost at 642 vertices, s/s |
+|---|---|---|---|---|
+| fast | semi_implicit_euler | 0.9 x estimate | 6.4 % | 0.027 |
+| balanced | rk4 | 0.9 x estimate | 0.57 % | 0.055 |
+| accurate | rk4 | 0.25 x estimate | 0.0018 % | 0.19 |
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+from cavity_env.physics.model import Model
+from cavity_env.physics.stability import TopMode, stable_dt, top_mode
+
+PresetName = Literal["fast", "balanced", "accurate"]
+
+
+@dataclass(frozen=True)
+class Preset:
+    """An integrator and its physics step as a fraction of the model's stable-step estimate."""
+
+    name: str
+    integrator: str
+    """Registry name of the integrator."""
+    fraction: float
+    """Physics step over the integrator's stable-step estimate (an upper bound: steps divide the period)."""
+    worst_error: float
+    """Measured worst relative trajectory error (see the module docstring)."""
+    cost_s_per_sim_s: float
+    """Measured wall seconds per simulated second on the 642-vertex sphere, 2 cores."""
+    summary: str
+    """One line for users: what it is for."""
+    options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    """Integrator options."""
+
+
+PRESETS: dict[str, Preset] = {
+    "fast": Preset(
+        "fast",
+        "semi_implicit_euler",
+        0.9,
+        worst_error=0.064,
+        cost_s_per_sim_s=0.027,
+        summary="Training throughput: symplectic Euler near its limit; a few % off the converged motion.",
+    ),
+    "balanced": Preset(
+        "balanced",
+        "rk4",
+        0.9,
+        worst_error=0.0057,
+        cost_s_per_sim_s=0.055,
+        summary="The paper's RK4 at its largest safe step: under 1 % off, at about twice the cost of fast.",
+    ),
+    "accurate": Preset(
+        "accurate",
+        "rk4",
+        0.25,
+        worst_error=1.8e-5,
+        cost_s_per_sim_s=0.19,
+        summary="Reference-quality RK4 for evaluation and figures: ~1e-5 off, about 7x the cost of fast.",
+    ),
+}
+"""The presets by name."""
+
+
+@dataclass(frozen=True)
+class ResolvedStep:
+    """What a preset means for one model and control period."""
+
+    integrator: str
+    dt_s: float
+    """Physics step, s."""
+    substeps: int
+    """Physics steps per control period (``dt_s * substeps`` = the control period)."""
+    estimate_s: float
+    """The integrator's stable-step estimate for the model, s (inf if unbounded)."""
+    options: Mapping[str, Any]
+
+
+def resolve_preset(
+    preset: str | Preset, model: Model, control_dt_s: float, mode: TopMode | None = None
+) -> ResolvedStep:
+    """The integrator and step of ``preset`` for ``model`` with a control period of ``control_dt_s`` s.
+
+    Raises ``ValueError`` for an unknown preset name, a non-positive period, or a model for which the
+    preset's integrator has no stable step at all.
+    """
+    if isinstance(preset, str):
+        if preset not in PRESETS:
+            raise ValueError(f"preset {preset!r} is not one of {sorted(PRESETS)}")
+        preset = PRESETS[preset]
+    if not (math.isfinite(control_dt_s) and control_dt_s > 0.0):
+        raise ValueError(f"control_dt_s: {control_dt_s!r} must be finite and > 0")
+    mode = top_mode(model) if mode is None else mode
+    estimate = stable_dt(model, preset.integrator, mode)
+    if estimate == 0.0:
+        raise ValueError(f"preset {preset.name!r}: {preset.integrator} has no stable step for this model")
+    target = preset.fraction * estimate
+    # The fewest steps with control_dt_s / n <= target; the tolerance keeps an exact fit at n, not n + 1.
+    substeps = 1 if math.isinf(target) else max(1, math.ceil(control_dt_s / target * (1.0 - 1e-12)))
+    return ResolvedStep(
+        preset.integrator, control_dt_s / substeps, substeps, estimate, MappingProxyType(dict(preset.options))
+    )
