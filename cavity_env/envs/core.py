@@ -236,7 +236,8 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
         )
         obs = T.observation(task, new.x, new.v, batch.sites, forces)
         bad = unstable_mask(model, new.x, new.v) | ~T.in_bounds(obs)
-    _commit(task, batch, ~bad, new, forces, obs.astype(np.float32))
+        obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
+    _commit(task, batch, ~bad, new, forces, obs32)
     batch.unstable |= bad
 
     err = T.goal_error_m(task, batch.achieved, batch.desired)
