@@ -1,0 +1,459 @@
+"""Env throughput: the native vector env against the single env and SB3's DummyVecEnv / SubprocVecEnv.
+
+Run from the repository root::
+
+    python -m benchmarks.bench_envs            # ~10 min; writes benchmarks/results/envs.{md,csv}
+    python -m benchmarks.bench_envs --quick    # B = 1 and 16, one repeat; prints only
+
+For each scenario (the default ``sphere`` and ``stomach``) and batch size B in 1, 16, 64, 256 it
+counts env-steps per second of:
+
+* ``single``: one ``gym.make("CavityReach-v0")`` env in a plain loop (B = 1 only);
+* ``dummy``: SB3 ``DummyVecEnv`` of B single envs (one process, one physics call per env);
+* ``subproc``: SB3 ``SubprocVecEnv`` of 2 single envs, one worker process each (one per core);
+* ``native``: :class:`~cavity_env.envs.vector.CavityReachVectorEnv` (one physics call for all B);
+* ``native+sb3``: the same through the SB3 adapter (``agents/sb3_vec.py``), what training uses.
+
+Random uniform actions in [-1, 1] (drawn before timing), whole episodes from a fresh reset, so each
+timed window contains the autoresets in their true proportion (every env resets once per
+``[episode] max_steps`` steps; a reset settles the new goal, ``settle_steps`` physics steps). Each
+configuration is warmed up (kernel compilation or cache load), then timed over repeats of whole
+episodes with ``time.perf_counter``; the table gives the best repeat (the least disturbed on a shared
+machine), the CSV the median too. Compare ratios within one run.
+
+Memory per env: for in-process configurations the ``tracemalloc`` peak (NumPy reports its buffers to
+it) from construction through the first reset and one episode, over B. It counts the env's own
+arrays (meshes, models, batches, kernel scratch) and excludes the interpreter, imported libraries and
+compiled code, which every process pays once. For ``subproc`` it is the workers' peak RSS
+(``VmHWM`` in ``/proc/<pid>/status``) over B: each worker is a whole Python process with its own
+libraries, which is the real cost of that design.
+
+The physics ceiling: the batched kernel alone at B = 64 (control substeps plus the reset's settling,
+per env-step); the native env cannot beat it, and the gap is the per-step overhead around it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # the env does no BLAS work worth threads
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import cavity_env  # noqa: F401  (registers the ids)
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+SCENARIOS = ("sphere", "stomach")
+SIZES = (1, 16, 64, 256)
+TARGET_RATIO = 5.0  # native at B = 64 over SubprocVecEnv (2 processes)
+TARGET_RATE = 10_000.0  # env-steps/s, default scenario, native, 2 cores
+REPEAT_BUDGET_S = 12.0  # stop repeating a configuration after this much timed work
+
+
+def log(msg: str) -> None:
+    """Progress on stderr (the tables go to stdout)."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+@dataclass
+class Row:
+    """One measured configuration."""
+
+    scenario: str
+    config: str
+    num_envs: int
+    processes: int
+    repeats: int
+    env_steps: int
+    best_env_steps_per_s: float
+    median_env_steps_per_s: float
+    mem_per_env_kib: float
+    mem_method: str
+
+
+@dataclass
+class Runner:
+    """A vector of B envs behind one interface (whatever the implementation)."""
+
+    reset: Callable[[], Any]
+    """Start every env's episode (seeded)."""
+    step: Callable[[np.ndarray], Any]
+    """Step all envs with actions (B, A), resetting ended ones."""
+    close: Callable[[], Any]
+    """Release the envs."""
+    pids: tuple[int, ...] = ()
+    """Worker processes, if any (their memory is measured by RSS)."""
+
+
+def _single(scenario: str, n: int) -> Runner:
+    env = gym.make("CavityReach-v0", scenario=scenario)
+
+    def step(actions: np.ndarray) -> None:
+        _, _, terminated, truncated, _ = env.step(actions[0])
+        if terminated or truncated:
+            env.reset()
+
+    return Runner(lambda: env.reset(seed=0), step, env.close)
+
+
+def _sb3(vec: Any, pids: tuple[int, ...] = ()) -> Runner:
+    def reset() -> None:
+        vec.seed(0)
+        vec.reset()
+
+    return Runner(reset, vec.step, vec.close, pids)
+
+
+def _dummy(scenario: str, n: int) -> Runner:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    return _sb3(DummyVecEnv([_EnvFactory(scenario) for _ in range(n)]))
+
+
+def _subproc(scenario: str, n: int) -> Runner:
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    vec = SubprocVecEnv([_EnvFactory(scenario) for _ in range(n)])
+    return _sb3(vec, tuple(int(p.pid) for p in vec.processes))
+
+
+class _EnvFactory:
+    """A picklable env constructor (SubprocVecEnv sends it to its workers)."""
+
+    def __init__(self, scenario: str) -> None:
+        self.scenario = scenario
+
+    def __call__(self) -> gym.Env:
+        return gym.make("CavityReach-v0", scenario=self.scenario)
+
+
+def _native(scenario: str, n: int) -> Runner:
+    vec = gym.make_vec(
+        "CavityReach-v0", num_envs=n, vectorization_mode="vector_entry_point", scenario=scenario
+    )
+    return Runner(lambda: vec.reset(seed=0), vec.step, vec.close)
+
+
+def _native_sb3(scenario: str, n: int) -> Runner:
+    from agents.sb3_vec import make_sb3_vec_env
+
+    return _sb3(make_sb3_vec_env(scenario, num_envs=n, seed=0, monitor=False))
+
+
+BUILDERS: dict[str, Callable[[str, int], Runner]] = {
+    "single": _single,
+    "dummy": _dummy,
+    "subproc": _subproc,
+    "native": _native,
+    "native+sb3": _native_sb3,
+}
+
+
+def episode_steps(scenario: str) -> tuple[int, int, int, int]:
+    """``(max_steps, action_dim, substeps, settle_steps)`` of a scenario."""
+    from cavity_env.envs.reach import load_task
+
+    task = load_task(scenario)
+    return task.scene.episode.max_steps, task.action_dim, task.scene.simulation.substeps, task.settle_steps
+
+
+def _peak_rss_kib(pids: list[int]) -> float:
+    total = 0.0
+    for pid in pids:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                total += float(line.split()[1])
+    return total
+
+
+def measure(scenario: str, config: str, n: int, quick: bool) -> Row:
+    """Time whole episodes of one configuration; memory per env as the module docstring says."""
+    max_steps, action_dim, _, _ = episode_steps(scenario)
+    in_process = config != "subproc"
+    if in_process:
+        tracemalloc.start()
+    log(f"  {scenario:8s} {config:11s} B={n:<4d} building")
+    runner = BUILDERS[config](scenario, n)
+    runner.reset()
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (max_steps, n, action_dim)).astype(np.float32)
+    for a in actions:  # warm-up: one episode (compilation, caches), its autoreset included
+        runner.step(a)
+    if in_process:
+        mem = tracemalloc.get_traced_memory()[1] / 1024 / n
+        tracemalloc.stop()
+        method = "tracemalloc peak"
+    else:
+        mem = _peak_rss_kib(list(runner.pids)) / n
+        method = "worker VmHWM"
+    rates: list[float] = []
+    spent = 0.0
+    max_repeats = 1 if quick else 3
+    while len(rates) < max_repeats and (not rates or spent < REPEAT_BUDGET_S):
+        runner.reset()  # an episode boundary: every timed episode includes its reset
+        t0 = time.perf_counter()
+        for a in actions:
+            runner.step(a)
+        wall = time.perf_counter() - t0
+        spent += wall
+        rates.append(max_steps * n / wall)
+    runner.close()
+    row = Row(
+        scenario=scenario,
+        config=config,
+        num_envs=n,
+        processes=n if config == "subproc" else 1,
+        repeats=len(rates),
+        env_steps=max_steps * n * len(rates),
+        best_env_steps_per_s=max(rates),
+        median_env_steps_per_s=statistics.median(rates),
+        mem_per_env_kib=mem,
+        mem_method=method,
+    )
+    log(
+        f"  {scenario:8s} {config:11s} B={n:<4d} {row.best_env_steps_per_s:9.0f} env-steps/s"
+        f" (median {row.median_env_steps_per_s:.0f}, {len(rates)} x {max_steps} steps) {mem:8.0f} KiB/env"
+    )
+    return row
+
+
+def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
+    """The batched kernel alone at B = n: env-substeps/s and the env-steps/s it allows with resets."""
+    from cavity_env.envs import core
+    from cavity_env.envs.reach import load_task
+    from cavity_env.physics import step
+
+    task = load_task(scenario)
+    sim = task.scene.simulation
+    batch = core.new_batch(task, n)
+    core.reset(task, batch, list(range(n)), [np.random.default_rng(b) for b in range(n)])
+    force = np.random.default_rng(0).normal(0.0, 1e-3, batch.physics.x.shape)
+
+    def run() -> None:
+        step(task.model, batch.physics, force, sim.dt_s, substeps=sim.substeps, integrator=sim.integrator)
+
+    run()
+    best = math.inf
+    for _ in range(10):
+        t0 = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - t0)
+    per_env_substep = best / (n * sim.substeps)
+    per_env_step = per_env_substep * (sim.substeps + task.settle_steps / task.scene.episode.max_steps)
+    return {"env_substeps_per_s": 1.0 / per_env_substep, "env_steps_per_s": 1.0 / per_env_step}
+
+
+def plan(quick: bool) -> list[tuple[str, int]]:
+    """The (config, B) pairs to measure."""
+    sizes = (1, 16) if quick else SIZES
+    # SubprocVecEnv runs one worker process per env: 2 workers use the 2 cores; more only oversubscribe
+    # them (and each worker is a whole interpreter with torch, ~0.4 GB).
+    pairs: list[tuple[str, int]] = [("single", 1), ("subproc", 2)]
+    pairs += [("dummy", n) for n in sizes]
+    pairs += [("native", n) for n in sizes]
+    pairs += [("native+sb3", n) for n in sizes if n > 1]
+    return pairs
+
+
+def cpu_model() -> str:
+    """The CPU model from /proc/cpuinfo (or platform's guess)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _rate(rows: list[Row], scenario: str, config: str, n: int) -> float | None:
+    row = next((r for r in rows if (r.scenario, r.config, r.num_envs) == (scenario, config, n)), None)
+    return None if row is None else row.best_env_steps_per_s
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:,.0f}"
+
+
+def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
+    """Markdown: per scenario, env-steps/s by config and B, ratios, memory; then the targets."""
+    out: list[str] = []
+    sizes = sorted({r.num_envs for r in rows if r.config in ("native", "dummy")})
+    for scenario in dict.fromkeys(r.scenario for r in rows):
+        sub2 = _rate(rows, scenario, "subproc", 2)
+        max_steps, _, substeps, settle = episode_steps(scenario)
+        out += [
+            f"### {scenario} ({max_steps}-step episodes, {substeps} substeps per step,"
+            f" {settle}-step settle per reset)",
+            "",
+            "env-steps/s (best repeat); in brackets: over SubprocVecEnv (2 processes) and over DummyVecEnv at"
+            " the same B",
+            "",
+            "| config | " + " | ".join(f"B = {n}" for n in sizes) + " |",
+            "|---|" + "---|" * len(sizes),
+        ]
+        single = _rate(rows, scenario, "single", 1)
+        out.append(f"| single env | {_fmt(single)} |" + " |" * (len(sizes) - 1))
+        subs = sorted({r.num_envs for r in rows if r.scenario == scenario and r.config == "subproc"})
+        for p in subs:
+            out.append(
+                f"| SubprocVecEnv, {p} processes | {_fmt(_rate(rows, scenario, 'subproc', p))} (B = {p}) |"
+                + " |" * (len(sizes) - 1)
+            )
+        for config, label in (
+            ("dummy", "DummyVecEnv"),
+            ("native", "native vector env"),
+            ("native+sb3", "native + SB3 adapter"),
+        ):
+            cells = []
+            for n in sizes:
+                rate = _rate(rows, scenario, config, n)
+                cell = _fmt(rate)
+                if config != "dummy" and rate is not None:
+                    dummy = _rate(rows, scenario, "dummy", n)
+                    parts = [
+                        f"{rate / sub2:.1f}x sub" if sub2 else "",
+                        f"{rate / dummy:.1f}x dummy" if dummy else "",
+                    ]
+                    cell += " (" + ", ".join(p for p in parts if p) + ")"
+                cells.append(cell)
+            out.append(f"| {label} | " + " | ".join(cells) + " |")
+        ceiling = ceilings.get(scenario)
+        if ceiling:
+            native64 = _rate(rows, scenario, "native", 64)
+            share = (
+                f"; the native env at B = 64 runs at {native64 / ceiling['env_steps_per_s']:.0%} of it"
+                if native64
+                else ""
+            )
+            out += [
+                "",
+                f"Physics ceiling (kernel alone, B = 64): {ceiling['env_substeps_per_s']:,.0f}"
+                " env-substeps/s ="
+                f" {ceiling['env_steps_per_s']:,.0f} env-steps/s with {substeps} substeps per step and the"
+                f" reset's {settle} settle steps spread over {max_steps} steps{share}.",
+            ]
+        out += [
+            "",
+            "Memory per env (KiB): peak over B; *marginal* = (peak at the largest B - peak at the smallest)"
+            " / (B difference), the cost of one more env once the one-time construction peak is paid",
+            "",
+            "| config | " + " | ".join(f"B = {n}" for n in sizes) + " | marginal | method |",
+            "|---|" + "---|" * (len(sizes) + 2),
+        ]
+        for config in ("single", "dummy", "native", "native+sb3", "subproc"):
+            got = {r.num_envs: r for r in rows if r.scenario == scenario and r.config == config}
+            if not got:
+                continue
+            method = next(iter(got.values())).mem_method
+            if config in ("single", "subproc"):
+                cells = [" ".join(f"{r.mem_per_env_kib:,.0f} (B = {n})" for n, r in got.items())] + [""] * (
+                    len(sizes) - 1
+                )
+                marginal = "-"
+            else:
+                cells = [f"{got[n].mem_per_env_kib:,.0f}" if n in got else "-" for n in sizes]
+                lo, hi = min(got), max(got)
+                peak = {n: r.mem_per_env_kib * n for n, r in got.items()}
+                marginal = f"{(peak[hi] - peak[lo]) / (hi - lo):,.0f}" if hi > lo else "-"
+            out.append(f"| {config} | " + " | ".join(cells) + f" | {marginal} | {method} |")
+        out.append("")
+    return out
+
+
+def targets(rows: list[Row]) -> list[str]:
+    """The two targets with measured values and verdicts."""
+    lines = ["## Targets", "", "| target | measured | verdict |", "|---|---|---|"]
+    for scenario in dict.fromkeys(r.scenario for r in rows):
+        native, sub = _rate(rows, scenario, "native", 64), _rate(rows, scenario, "subproc", 2)
+        if native and sub:
+            ratio = native / sub
+            verdict = "met" if ratio >= TARGET_RATIO else f"missed by {TARGET_RATIO / ratio:.2f}x"
+            lines.append(
+                f"| {scenario}: native B = 64 >= {TARGET_RATIO:g}x SubprocVecEnv (2 processes) |"
+                f" {native:,.0f} / {sub:,.0f} = {ratio:.1f}x | {verdict} |"
+            )
+    best = max(
+        (r.best_env_steps_per_s for r in rows if r.scenario == SCENARIOS[0] and r.config == "native"),
+        default=None,
+    )
+    if best is not None:
+        verdict = "met" if best >= TARGET_RATE else f"missed by {TARGET_RATE / best:.2f}x"
+        lines.append(
+            f"| {SCENARIOS[0]}: native >= {TARGET_RATE:,.0f} env-steps/s (best B) | {best:,.0f} | {verdict} |"
+        )
+    return lines
+
+
+def write(rows: list[Row], ceilings: dict[str, dict[str, float]], header: list[str]) -> None:
+    """benchmarks/results/envs.md and envs.csv."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS / "envs.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(asdict(rows[0])))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: round(v, 1) if isinstance(v, float) else v for k, v in asdict(r).items()})
+    md = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows), ""]
+    (RESULTS / "envs.md").write_text("\n".join(md))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Measure, print the tables, write the results (unless --quick)."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_envs", description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="B = 1 and 16, one repeat, no results files")
+    p.add_argument(
+        "--scenarios", nargs="+", default=list(SCENARIOS), help="scene names (default: %(default)s)"
+    )
+    args = p.parse_args(argv)
+    load_start = os.getloadavg()
+    cores = len(os.sched_getaffinity(0))
+    started = time.perf_counter()
+    rows: list[Row] = []
+    ceilings: dict[str, dict[str, float]] = {}
+    for scenario in args.scenarios:
+        log(f"{scenario}:")
+        ceilings[scenario] = physics_ceiling(scenario)
+        log(f"  physics ceiling {ceilings[scenario]['env_steps_per_s']:,.0f} env-steps/s at B = 64")
+        for config, n in plan(args.quick):
+            rows.append(measure(scenario, config, n, args.quick))
+    load_end = os.getloadavg()
+    cmd = "python -m benchmarks.bench_envs" + (" --quick" if args.quick else "")
+    if args.scenarios != list(SCENARIOS):
+        cmd += " --scenarios " + " ".join(args.scenarios)
+    header = [
+        f"Command: `{cmd}` ({time.perf_counter() - started:.0f} s).",
+        "",
+        f"Machine: {cores} CPUs (nproc), {cpu_model()}; numba {numba.__version__} with"
+        f" {numba.get_num_threads()} threads ({numba.threading_layer()}); NumPy {np.__version__}; Python"
+        f" {platform.python_version()}. Load average (1, 5, 15 min) at the start"
+        f" {', '.join(f'{x:.1f}' for x in load_start)}, at the end {', '.join(f'{x:.1f}' for x in load_end)}"
+        f" (a load above {cores} means other jobs shared these cores: absolute rates are low, ratios hold).",
+        "",
+        "Method: see the docstring of `benchmarks/bench_envs.py` (random actions, whole episodes with their"
+        " resets, best of up to 3 repeats; memory by tracemalloc for in-process configs, worker peak RSS for"
+        " SubprocVecEnv).",
+    ]
+    lines = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows)]
+    print("\n".join(lines))
+    if not args.quick:
+        write(rows, ceilings, header)
+        log(f"wrote {RESULTS / 'envs.md'} and envs.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
