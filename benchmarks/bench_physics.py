@@ -84,19 +84,24 @@ def start_state(model: Model, batch: int) -> tuple[np.ndarray, np.ndarray]:
     return x.astype(model.dtype), v.astype(model.dtype)
 
 
-def timed(run: Callable[[int], None], budget_s: float, repeats: int) -> tuple[float, float, float]:
+def timed(
+    run: Callable[[int], None], budget_s: float, repeats: int, retry: bool = False
+) -> tuple[float, float, float]:
     """(best, median, best CPU) seconds per step of ``run(steps)``, a repeat lasting ~``budget_s``.
 
     Wall time is ``time.perf_counter``. CPU time is the calling thread's (``time.thread_time``): on a
     loaded machine it still measures the work of a single-threaded run (a parallel run's other threads
-    are not in it). The first call warms up (compiles); a very slow one is the only measurement. The
-    step count grows until a call lasts half the budget, so that a stall at the start of one call (a
-    thread waiting for a CPU) does not size the run.
+    are not in it). The first call warms up (compiles); a very slow one (with ``retry``: slow twice, as
+    a parallel call can stall while a thread waits for a CPU) is the measurement. The step count then
+    grows until a call lasts half the budget, so that one stalled call does not size the run.
     """
-    t0, c0 = time.perf_counter(), time.thread_time()
-    run(1)
-    first, first_cpu = time.perf_counter() - t0, time.thread_time() - c0
-    if first > SLOW_CALL_S:
+    for _ in range(2 if retry else 1):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        run(1)
+        first, first_cpu = time.perf_counter() - t0, time.thread_time() - c0
+        if first <= SLOW_CALL_S:
+            break
+    else:
         return first, first, first_cpu
     steps = 1
     while steps < 100_000:
@@ -248,7 +253,8 @@ def measure(
             for integ in KERNEL:
                 for dtype, model in models.items():
                     log(f"kernel {integ} {dtype} N={n} B={batch}")
-                    best, med, cpu = timed(kernel_runner(model, batch, integ, dts[integ]), budget, repeats)
+                    run = kernel_runner(model, batch, integ, dts[integ])
+                    best, med, cpu = timed(run, budget, repeats, retry=True)
                     layout = kernels.layout(model, batch)[0] if batch > 1 else "scalar"
                     serial = batch == 1 or numba.get_num_threads() == 1
                     cpu_us = cpu * 1e6 if serial else math.nan
