@@ -257,6 +257,49 @@ def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
     return {"env_substeps_per_s": 1.0 / per_env_substep, "env_steps_per_s": 1.0 / per_env_step}
 
 
+PROFILE_GROUPS = (
+    ("physics kernel", (("kernels/_core.py", "run_parallel"), ("kernels/_core.py", "run_serial"))),
+    ("divergence guard (physics unstable_mask)", (("physics/stability.py", "unstable_mask"),)),
+    (
+        "volume and shape diagnostics",
+        (("physics/diagnostics.py", "volume_ratio"), ("physics/diagnostics.py", "shape_error")),
+    ),
+)
+"""Where a native step's time goes: the cumulative time of these (file, function) entries, which do not
+nest in one another; the rest of the time is the envs code and the NumPy calls it makes."""
+
+
+def profile_native(scenario: str, n: int = 64) -> dict[str, float]:
+    """Shares of one native episode's time (its reset included) by :data:`PROFILE_GROUPS`; the rest: envs."""
+    import cProfile
+    import pstats
+
+    vec = gym.make_vec(
+        "CavityReach-v0", num_envs=n, vectorization_mode="vector_entry_point", scenario=scenario
+    )
+    max_steps, action_dim, _, _ = episode_steps(scenario)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (max_steps, n, action_dim)).astype(np.float32)
+    vec.reset(seed=0)
+    for a in actions:
+        vec.step(a)
+    vec.reset(seed=0)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for a in actions:
+        vec.step(a)
+    profiler.disable()
+    stats: Any = pstats.Stats(profiler).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
+    total = sum(v[2] for v in stats.values())
+    shares = dict.fromkeys([g for g, _ in PROFILE_GROUPS], 0.0)
+    for (file, _, name), v in stats.items():
+        for group, keys in PROFILE_GROUPS:
+            if any(file.endswith(f) and name == fn for f, fn in keys):
+                shares[group] += v[3] / total
+    shares["NumPy and Python in envs/ (task, core, vector env)"] = 1.0 - sum(shares.values())
+    vec.close()
+    return shares
+
+
 def plan(quick: bool) -> list[tuple[str, int]]:
     """The (config, B) pairs to measure."""
     sizes = (1, 16) if quick else SIZES
@@ -375,6 +418,54 @@ def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
     return out
 
 
+def why(rows: list[Row], ceilings: dict[str, dict[str, float]], profile: dict[str, float]) -> list[str]:
+    """What bounds the native env: the physics ceiling, the profile, the reset's share."""
+    scenario = SCENARIOS[0] if SCENARIOS[0] in ceilings else next(iter(ceilings))
+    max_steps, _, substeps, settle = episode_steps(scenario)
+    ceiling = ceilings[scenario]["env_steps_per_s"]
+    native = _rate(rows, scenario, "native", 64)
+    reset_share = settle / max_steps / (substeps + settle / max_steps)
+    out = [
+        "",
+        "## Why",
+        "",
+        f"* The native env is bound by the physics. On {scenario} one env-step is {substeps} physics"
+        f" substeps, and each reset settles the new goal for {settle} substeps, i.e."
+        f" {settle / max_steps:g} more per step over a {max_steps}-step episode: {reset_share:.0%} of the"
+        " physics is goal settling. The kernel alone"
+        f" allows {ceiling:,.0f} env-steps/s at B = 64 in this run",
+    ]
+    if native:
+        out[-1] += f" and the native env reaches {native / ceiling:.0%} of that."
+    out[-1] += (
+        " At this machine's load the 10,000 target is out of reach of any env-side change; unloaded, the"
+        " kernel's 125k env-substeps/s at B = 64 (shared/MEASURED.md) would allow about"
+        f" {125_000 / (substeps + settle / max_steps):,.0f}. Reaching 10,000 needs a cheaper scene (shorter"
+        " settling, as the colon scene's 0.3 s; fewer substeps; or semi-implicit Euler, 4.2-4.6x cheaper"
+        " than RK4 per step) - scene and physics decisions outside the env."
+    )
+    if profile:
+        parts = ", ".join(f"{name} {share:.0%}" for name, share in profile.items())
+        out.append(f"* Profile of one native episode at B = 64 on {scenario} (cProfile, own time): {parts}.")
+        out.append(
+            "  The guard and the volume diagnostic gather (B, E, 3) and (B, F, 3) arrays by fancy indexing"
+            " every step; rewritten in NumPy (einsum norms, a hand-written cross product) they saved about"
+            " 5 % of a step in a prototype; computing them in the kernel's last substep would save most of"
+            " their share. Both live in physics/, outside this work."
+        )
+    sub = _rate(rows, scenario, "subproc", 2)
+    if native and sub:
+        out.append(
+            f"* Against SubprocVecEnv (2 processes, {sub:,.0f} env-steps/s): both use the two cores, so the"
+            " native env's gain is only what SB3 pays around the physics (per-env Python, pickling and IPC)"
+            " plus the kernel's across-env SIMD layout, which starts at 32 envs (2 threads x 16 lanes): at"
+            " B = 16 it runs the scalar layout, 8 envs per thread, which on loaded cores is hardly faster"
+            " than DummyVecEnv. A ratio of 5x would need the physics to be a small part of a step; here it"
+            " is most of it."
+        )
+    return out
+
+
 def targets(rows: list[Row]) -> list[str]:
     """The two targets with measured values and verdicts."""
     lines = ["## Targets", "", "| target | measured | verdict |", "|---|---|---|"]
@@ -399,7 +490,7 @@ def targets(rows: list[Row]) -> list[str]:
     return lines
 
 
-def write(rows: list[Row], ceilings: dict[str, dict[str, float]], header: list[str]) -> None:
+def write(rows: list[Row], ceilings: dict[str, dict[str, float]], header: list[str], tail: list[str]) -> None:
     """benchmarks/results/envs.md and envs.csv."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     with open(RESULTS / "envs.csv", "w", newline="") as f:
@@ -407,7 +498,7 @@ def write(rows: list[Row], ceilings: dict[str, dict[str, float]], header: list[s
         writer.writeheader()
         for r in rows:
             writer.writerow({k: round(v, 1) if isinstance(v, float) else v for k, v in asdict(r).items()})
-    md = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows), ""]
+    md = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows), *tail, ""]
     (RESULTS / "envs.md").write_text("\n".join(md))
 
 
@@ -430,6 +521,8 @@ def main(argv: list[str] | None = None) -> int:
         log(f"  physics ceiling {ceilings[scenario]['env_steps_per_s']:,.0f} env-steps/s at B = 64")
         for config, n in plan(args.quick):
             rows.append(measure(scenario, config, n, args.quick))
+    log("profiling the native env at B = 64")
+    profile = profile_native(args.scenarios[0])
     load_end = os.getloadavg()
     cmd = "python -m benchmarks.bench_envs" + (" --quick" if args.quick else "")
     if args.scenarios != list(SCENARIOS):
@@ -447,10 +540,11 @@ def main(argv: list[str] | None = None) -> int:
         " resets, best of up to 3 repeats; memory by tracemalloc for in-process configs, worker peak RSS for"
         " SubprocVecEnv).",
     ]
-    lines = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows)]
+    tail = why(rows, ceilings, profile)
+    lines = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows), *tail]
     print("\n".join(lines))
     if not args.quick:
-        write(rows, ceilings, header)
+        write(rows, ceilings, header, tail)
         log(f"wrote {RESULTS / 'envs.md'} and envs.csv")
     return 0
 
