@@ -1,4 +1,4 @@
-"""Envs layer: the reach task's batched core, the Gymnasium env and rendering (imported lazily)."""
+"""Envs layer: the reach task's batched core, the Gymnasium env, the native vector env, rendering (lazily)."""
 
 from cavity_env.envs.core import Batch, check_action, new_batch, reset, step_batch
 from cavity_env.envs.reach import CavityReachEnv, load_task, make_reach_env
@@ -10,11 +10,14 @@ from cavity_env.envs.task import (
     observation_layout,
     observation_space,
 )
+from cavity_env.envs.vector import CavityReachVectorEnv, StepArrays
 
 __all__ = [
     "REWARD_TERMS",
     "Batch",
     "CavityReachEnv",
+    "CavityReachVectorEnv",
+    "StepArrays",
     "Task",
     "action_space",
     "check_action",
