@@ -12,7 +12,9 @@ counts env-steps per second of:
 * ``dummy``: SB3 ``DummyVecEnv`` of B single envs (one process, one physics call per env);
 * ``subproc``: SB3 ``SubprocVecEnv`` of 2 single envs, one worker process each (one per core);
 * ``native``: :class:`~cavity_env.envs.vector.CavityReachVectorEnv` (one physics call for all B);
-* ``native+sb3``: the same through the SB3 adapter (``agents/sb3_vec.py``), what training uses.
+* ``native+sb3``: the same through the SB3 adapter (``agents/sb3_vec.py``), what training uses;
+* ``native-fast``: the native env with the scene override ``simulation.preset = "fast"`` (semi-implicit
+  Euler near its stable step), B >= 64: what a cheaper integrator buys (not the default scene).
 
 Random uniform actions in [-1, 1] (drawn before timing), whole episodes from a fresh reset, so each
 timed window contains the autoresets in their true proportion (every env resets once per
@@ -155,12 +157,24 @@ def _native_sb3(scenario: str, n: int) -> Runner:
     return _sb3(make_sb3_vec_env(scenario, num_envs=n, seed=0, monitor=False))
 
 
+def _native_fast(scenario: str, n: int) -> Runner:
+    vec = gym.make_vec(
+        "CavityReach-v0",
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        scenario=scenario,
+        **{"simulation.preset": "fast"},
+    )
+    return Runner(lambda: vec.reset(seed=0), vec.step, vec.close)
+
+
 BUILDERS: dict[str, Callable[[str, int], Runner]] = {
     "single": _single,
     "dummy": _dummy,
     "subproc": _subproc,
     "native": _native,
     "native+sb3": _native_sb3,
+    "native-fast": _native_fast,
 }
 
 
@@ -309,6 +323,7 @@ def plan(quick: bool) -> list[tuple[str, int]]:
     pairs += [("dummy", n) for n in sizes]
     pairs += [("native", n) for n in sizes]
     pairs += [("native+sb3", n) for n in sizes if n > 1]
+    pairs += [("native-fast", n) for n in sizes if n >= 64]
     return pairs
 
 
@@ -361,6 +376,7 @@ def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
             ("dummy", "DummyVecEnv"),
             ("native", "native vector env"),
             ("native+sb3", "native + SB3 adapter"),
+            ("native-fast", "native, `simulation.preset = fast` (not the default scene)"),
         ):
             cells = []
             for n in sizes:
@@ -444,9 +460,19 @@ def why(rows: list[Row], ceilings: dict[str, dict[str, float]], profile: dict[st
         " settling, as the colon scene's 0.3 s; fewer substeps; or semi-implicit Euler, 4.2-4.6x cheaper"
         " than RK4 per step) - scene and physics decisions outside the env."
     )
+    fast = [r for r in rows if r.scenario == scenario and r.config == "native-fast"]
+    if fast and native:
+        top = max(fast, key=lambda r: r.best_env_steps_per_s)
+        out[-1] += (
+            f" The shipped `fast` preset reached {top.best_env_steps_per_s:,.0f} env-steps/s"
+            f" (B = {top.num_envs}), {top.best_env_steps_per_s / native:.1f}x the default at B = 64: its Euler"
+            " step is cheaper, but it also refines the step (more substeps per control period and more settle steps per reset)."
+        )
     if profile:
         parts = ", ".join(f"{name} {share:.0%}" for name, share in profile.items())
-        out.append(f"* Profile of one native episode at B = 64 on {scenario} (cProfile, own time): {parts}.")
+        out.append(
+            f"* Profile of one native episode at B = 64 on {scenario} (cProfile, cumulative time): {parts}."
+        )
         out.append(
             "  The guard and the volume diagnostic gather (B, E, 3) and (B, F, 3) arrays by fancy indexing"
             " every step; rewritten in NumPy (einsum norms, a hand-written cross product) they saved about"
