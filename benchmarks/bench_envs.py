@@ -465,8 +465,9 @@ def why(rows: list[Row], ceilings: dict[str, dict[str, float]], profile: dict[st
         top = max(fast, key=lambda r: r.best_env_steps_per_s)
         out[-1] += (
             f" The shipped `fast` preset reached {top.best_env_steps_per_s:,.0f} env-steps/s"
-            f" (B = {top.num_envs}), {top.best_env_steps_per_s / native:.1f}x the default at B = 64: its Euler"
-            " step is cheaper, but it also refines the step (more substeps per control period and more settle steps per reset)."
+            f" (B = {top.num_envs}), {top.best_env_steps_per_s / native:.1f}x the default at B = 64: its"
+            " Euler step is cheaper, but it also refines the step (more substeps per control period and"
+            " more settle steps per reset)."
         )
     if profile:
         parts = ", ".join(f"{name} {share:.0%}" for name, share in profile.items())
