@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import importlib.util
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 from gymnasium.wrappers import FlattenObservation
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor, VecNormalize
 
 import cavity_env  # noqa: F401  (registers CavityReach-v0)
 from agents.config import TrainConfig
+
+if TYPE_CHECKING:  # SB3 (and torch) load only where a vector env is built: evaluation starts faster
+    from stable_baselines3.common.vec_env import VecEnv
 
 ENV_ID = "CavityReach-v0"
 
@@ -50,6 +52,8 @@ def _native_vec_env(config: TrainConfig, n_envs: int, flatten: bool) -> VecEnv:
 
 def make_vec_env(config: TrainConfig, n_envs: int | None = None) -> VecEnv:
     """The training vector env of ``config``: backend, flattening, VecMonitor (not yet normalised)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
     n = config.n_envs if n_envs is None else n_envs
     flat = config.policy == "MlpPolicy"
     venv: VecEnv
@@ -64,6 +68,8 @@ def make_vec_env(config: TrainConfig, n_envs: int | None = None) -> VecEnv:
 
 def normalize(config: TrainConfig, venv: VecEnv) -> VecEnv:
     """``venv`` in a fresh ``VecNormalize`` if the config normalises anything, else as it is."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
     if not (config.normalize_obs or config.normalize_reward):
         return venv
     return VecNormalize(

@@ -94,6 +94,34 @@ def _learning_rate(config: TrainConfig) -> Any:
     return config.learning_rate
 
 
+def build_model(config: TrainConfig, venv: Any) -> Any:
+    """A fresh PPO of ``config`` on ``venv`` (already normalised as the config says), untrained."""
+    from stable_baselines3 import PPO
+
+    return PPO(
+        config.policy,
+        venv,
+        learning_rate=_learning_rate(config),
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm,
+        target_kl=config.target_kl or None,
+        use_sde=config.use_sde,
+        sde_sample_freq=config.sde_sample_freq,
+        policy_kwargs=policy_kwargs(config),
+        tensorboard_log=str(config.run_dir / "tb"),
+        seed=config.seed,  # seeds torch, numpy, the action space and the envs (env i: seed + i)
+        device=config.device,
+        verbose=config.verbose,
+    )
+
+
 def write_config(config: TrainConfig, run_dir: Path) -> None:
     """Save the resolved config as TOML and JSON."""
     (run_dir / "config.toml").write_text(config.to_toml())
@@ -134,29 +162,7 @@ def train(config: TrainConfig, resume: Path | None = None, force: bool = False) 
         meta_path = run_dir / "metadata.json"
         previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     else:
-        venv = normalize(config, venv)
-        model = PPO(
-            config.policy,
-            venv,
-            learning_rate=_learning_rate(config),
-            n_steps=config.n_steps,
-            batch_size=config.batch_size,
-            n_epochs=config.n_epochs,
-            gamma=config.gamma,
-            gae_lambda=config.gae_lambda,
-            clip_range=config.clip_range,
-            ent_coef=config.ent_coef,
-            vf_coef=config.vf_coef,
-            max_grad_norm=config.max_grad_norm,
-            target_kl=config.target_kl or None,
-            use_sde=config.use_sde,
-            sde_sample_freq=config.sde_sample_freq,
-            policy_kwargs=policy_kwargs(config),
-            tensorboard_log=str(run_dir / "tb"),
-            seed=config.seed,  # seeds torch, numpy, the action space and the envs (env i: seed + i)
-            device=config.device,
-            verbose=config.verbose,
-        )
+        model = build_model(config, normalize(config, venv))
     eval_env = make_env(config.scenario)
     evaluator = FixedSeedEval(
         eval_env,
