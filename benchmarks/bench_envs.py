@@ -158,12 +158,13 @@ def _native_sb3(scenario: str, n: int) -> Runner:
 
 
 def _native_fast(scenario: str, n: int) -> Runner:
+    overrides: dict[str, Any] = {"simulation.preset": "fast"}
     vec = gym.make_vec(
         "CavityReach-v0",
         num_envs=n,
         vectorization_mode="vector_entry_point",
         scenario=scenario,
-        **{"simulation.preset": "fast"},
+        **overrides,
     )
     return Runner(lambda: vec.reset(seed=0), vec.step, vec.close)
 
@@ -302,7 +303,8 @@ def profile_native(scenario: str, n: int = 64) -> dict[str, float]:
     for a in actions:
         vec.step(a)
     profiler.disable()
-    stats: Any = pstats.Stats(profiler).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
+    # {(file, line, name): (cc, nc, tottime, cumtime, callers)}; the attribute is untyped in typeshed
+    stats: Any = getattr(pstats.Stats(profiler), "stats")  # noqa: B009
     total = sum(v[2] for v in stats.values())
     shares = dict.fromkeys([g for g, _ in PROFILE_GROUPS], 0.0)
     for (file, _, name), v in stats.items():
