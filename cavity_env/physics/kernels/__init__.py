@@ -17,9 +17,19 @@ gets):
   loads are contiguous across environments and LLVM vectorises it.
 
 Both layouts run the same arithmetic in the same order, so a batch equals its single runs bit for bit.
-Threads: numba's count (``NUMBA_NUM_THREADS`` at start-up, :func:`numba.set_num_threads` later).
-Denormals: see :mod:`cavity_env.physics.kernels._fpenv` (``flush_denormals``, on by default).
-Compilation is lazy (first call per dtype and layout) and cached on disk (``cache=True``).
+Threads: numba's count (``NUMBA_NUM_THREADS`` at start-up, :func:`numba.set_num_threads` later). On a
+machine shared with other CPU-bound jobs a parallel call waits for every thread to get a CPU (with the
+OpenMP layer's spinning, measured stalls of 10 ms and worse per call); ``NUMBA_NUM_THREADS=1`` or
+``OMP_WAIT_POLICY=PASSIVE`` avoid that. Denormals: see :mod:`cavity_env.physics.kernels._fpenv`
+(``flush_denormals``, on by default). Compilation is lazy (first call per dtype and layout) and cached
+on disk (``cache=True``).
+
+Where the time goes (642 vertices, float64, one thread): the scalar edge loop costs ~6 ns per edge,
+about 45 instructions with a square root and a division; vectorising across edges would need gathers,
+which LLVM declines on this CPU (and which are slow there since the Downfall microcode fix). The flat
+per-vertex loops are bound by L2 bandwidth (~120 bytes per value per RK stage). The lanes layout
+vectorises the edge loop across environments (~3 ns per environment-edge at 16 lanes) but moves L
+times the data per pass. float32 halves the bytes and doubles the vector width.
 """
 
 from __future__ import annotations
