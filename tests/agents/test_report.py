@@ -1,0 +1,46 @@
+"""The report: a table, a JSON file and a learning-curve plot from finished runs and the references."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from agents.config import load_config
+from agents.report import episodes_to_success, main, t_ci95
+from agents.train import train
+
+from .test_smoke import TINY
+
+
+def test_t_interval_of_three_seeds() -> None:
+    """Student's t with 2 degrees of freedom (4.303), not the normal 1.96, for three seeds."""
+    assert t_ci95([1.0, 2.0, 3.0]) == pytest.approx(4.302653 * 1.0 / math.sqrt(3.0), rel=1e-5)
+    assert t_ci95([5.0]) == 0.0
+
+
+def test_episodes_to_success_is_the_first_evaluation_at_target() -> None:
+    """The training episodes of the first evaluation at or above the target; None if never."""
+    curve = [{"episodes": 0.0, "success_rate": 0.1}, {"episodes": 40.0, "success_rate": 0.8}]
+    assert episodes_to_success(curve, 0.8) == 40.0
+    assert episodes_to_success(curve, 0.9) is None
+
+
+def test_report_from_tiny_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Two tiny seeds of the default scene give a PPO row, reference rows and the three files."""
+    runs = tmp_path / "runs"
+    for seed in (0, 1):
+        train(load_config("sphere", {**TINY, "seed": seed, "out_dir": str(runs), "checkpoint_freq": 0}))
+    out = tmp_path / "results"
+    assert main(["--runs", str(runs), "--episodes", "2", "--out", str(out), "--header", "# test"]) == 0
+    table = (out / "agents.md").read_text()
+    assert table.startswith("# test") and "| PPO (2 seeds) |" in table
+    for name in ("expert", "random", "zero"):
+        assert f"| {name} |" in table
+    data = json.loads((out / "agents.json").read_text())
+    assert data[0]["scenario"] == "sphere" and len(data[0]["ppo"]) == 2
+    assert (out / "agents_curve.png").stat().st_size > 10_000
+    assert (runs / "sphere" / "seed0" / "final_eval_2.json").exists()  # cached for the next report
+    assert "sphere" in capsys.readouterr().out
