@@ -21,13 +21,11 @@ from cavity_env.scene import DEFAULT_SCENARIO, scenario_dir
 
 VEC_ENVS = ("native", "dummy", "subproc")
 POLICIES = ("MultiInputPolicy", "MlpPolicy")
-SCHEDULES = ("constant", "linear")
 ACTIVATIONS = ("tanh", "relu")
 STRING_FIELDS = (
     "scenario",
     "vec_env",
     "policy",
-    "lr_schedule",
     "activation",
     "out_dir",
     "run_name",
@@ -64,9 +62,10 @@ class TrainConfig:
     log_std_init: float = 0.0
     """Initial log standard deviation of the Gaussian policy (0 = std 1 on the [-1, 1] action box)."""
     learning_rate: float = 3e-4
-    """Adam step size (the start value for a ``linear`` schedule)."""
-    lr_schedule: str = "constant"
-    """``constant``, or ``linear`` decay to 0 over ``total_timesteps``."""
+    """Adam step size at the start."""
+    lr_final_fraction: float = 1.0
+    """Step size at the end as a fraction of ``learning_rate``, reached linearly over the run
+    (1 = constant, 0 = linear decay to zero)."""
     n_steps: int = 2048
     """Env steps per env between updates (the rollout is ``n_steps * n_envs``)."""
     batch_size: int = 64
@@ -155,6 +154,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "total_timesteps": (1, 1e12),
     "n_envs": (1, 1024),
     "learning_rate": (1e-8, 1.0),
+    "lr_final_fraction": (0.0, 1.0),
     "n_steps": (2, 1e7),
     "batch_size": (2, 1e8),
     "n_epochs": (1, 1000),
@@ -178,7 +178,6 @@ _RANGES: dict[str, tuple[float, float]] = {
 _CHOICES: dict[str, tuple[str, ...]] = {
     "vec_env": VEC_ENVS,
     "policy": POLICIES,
-    "lr_schedule": SCHEDULES,
     "activation": ACTIVATIONS,
     "device": ("cpu",),
 }

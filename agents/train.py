@@ -89,9 +89,11 @@ def policy_kwargs(config: TrainConfig) -> dict[str, Any]:
 
 
 def _learning_rate(config: TrainConfig) -> Any:
-    if config.lr_schedule == "linear":
-        return lambda remaining: config.learning_rate * remaining  # SB3 passes progress remaining 1 -> 0
-    return config.learning_rate
+    """A constant step size, or SB3's schedule of progress remaining (1 -> 0) for a linear decay."""
+    if config.lr_final_fraction == 1.0:
+        return config.learning_rate
+    lr, final = config.learning_rate, config.lr_final_fraction
+    return lambda remaining: lr * (final + (1.0 - final) * remaining)
 
 
 def build_model(config: TrainConfig, venv: Any) -> Any:
