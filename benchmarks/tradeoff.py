@@ -468,6 +468,22 @@ def machine_info() -> dict[str, str]:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
         ).stdout.strip()
+        dirty = subprocess.run(
+            [
+                "git",
+                "status",
+                "--porcelain",
+                "--",
+                "benchmarks/tradeoff*.py",
+                "cavity_env/physics",
+                "cavity_env/scene",
+                "cavity_env/mesh",
+            ],
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout.strip()
+        commit += " (with uncommitted changes)" if dirty else ""
     except OSError:
         commit = ""
     return {

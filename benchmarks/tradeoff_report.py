@@ -87,50 +87,64 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             writer.writerow({k: row.get(k, "") for k in CSV_FIELDS})
 
 
+PRESET_MAX_FRACTION = 0.9
+"""A preset keeps at least 10 % below the estimate: the estimate is the linear limit at rest, and a
+deformation stiffens the model (a step at 1.0 x had no margin left in the study)."""
+
+
+def _geomean(values: list[float]) -> float:
+    return math.exp(sum(math.log(v) for v in values) / len(values)) if values else math.nan
+
+
 def derive_presets(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """For each error target, the cheapest of our kernel schemes at a fraction of its estimate whose
-    worst error over all float64 cells stays under it (cost: the soft 642-vertex cell)."""
+    """For each error target, the cheapest of our kernel schemes at a fraction (<= 0.9) of its estimate
+    whose worst float64 error over every cell stays under it. Cost: the geometric mean CPU cost over
+    the 162- and 642-vertex cells (three stiffness levels, both workloads), where every fraction ran."""
     by_fraction: dict[tuple[str, float], list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        if row["dtype"] != "float64" or row["integrator"] not in (
-            "explicit_euler",
-            "semi_implicit_euler",
-            "rk4",
-        ):
-            continue
-        if row["note"].startswith("skipped"):
+        kernel = row["integrator"] in ("explicit_euler", "semi_implicit_euler", "rk4")
+        if row["dtype"] != "float64" or not kernel or row["note"].startswith("skipped"):
             continue
         by_fraction[(row["integrator"], row["fraction"])].append(row)
     candidates = []
     for (integrator, frac), group in sorted(by_fraction.items()):
         worst = max(r["error"] for r in group)
-        ref_cost = [
+        costs = [
+            r["cpu_cost_s_per_sim_s"]
+            for r in group
+            if r["mesh_vertices"] in (162, 642) and math.isfinite(r["cpu_cost_s_per_sim_s"])
+        ]
+        soft = [
             r["cpu_cost_s_per_sim_s"] for r in group if r["mesh_vertices"] == 642 and r["stiffness"] == "soft"
         ]
         cells = len({(r["mesh_vertices"], r["stiffness"]) for r in group})
-        if not ref_cost:
-            continue
-        candidates.append((integrator, frac, worst, sum(ref_cost) / len(ref_cost), cells))
+        if costs and soft:
+            candidates.append((integrator, frac, worst, _geomean(costs), sum(soft) / len(soft), cells))
     lines = _table(
         (
             "integrator",
             "fraction of estimate",
             "worst error (all cells)",
+            "CPU cost, geometric mean 162 + 642, s/s",
             "CPU cost at 642 soft, s/s",
             "cells",
         ),
-        ((c[0], _g(c[1]), _g(c[2]), _g(c[3]), c[4]) for c in sorted(candidates, key=lambda c: c[3])),
+        (
+            (c[0], _g(c[1]), _g(c[2]), _g(c[3]), _g(c[4]), c[5])
+            for c in sorted(candidates, key=lambda c: c[3])
+        ),
     )
     chosen = {}
     for name, target in PRESET_TARGETS:
-        ok = [c for c in candidates if c[2] <= target and c[4] >= 4]
+        ok = [c for c in candidates if c[2] <= target and c[1] <= PRESET_MAX_FRACTION]
         if ok:
             best = min(ok, key=lambda c: c[3])
             chosen[name] = {
                 "integrator": best[0],
                 "fraction": best[1],
                 "worst_error": best[2],
-                "cost_642_soft": best[3],
+                "cost_mean": best[3],
+                "cost_642_soft": best[4],
                 "target": target,
             }
     return lines, chosen
@@ -235,16 +249,25 @@ def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
         "## Preset derivation",
         "",
         "Our kernel schemes at each fraction of their own stable-step estimate: the worst float64 error",
-        "over every cell run (meshes, stiffness levels, both workloads) and the CPU cost on the soft",
-        "642-vertex sphere. A preset is the cheapest candidate meeting its error target in at least",
-        "four cells (targets: fast 10 %, balanced 1 %, accurate 0.01 % of the motion):",
+        "over every cell run (meshes, stiffness levels, both workloads) and the CPU cost (geometric mean",
+        "over the 162- and 642-vertex cells, where every fraction ran; and on the soft 642-vertex",
+        "sphere). A preset is the cheapest candidate at <= 0.9 x its estimate meeting its error target",
+        "(fast 10 %, balanced 1 %, accurate 0.01 % of the motion):",
         "",
     ]
     out += lines
     out += [
         "",
         *_table(
-            ("preset", "target", "integrator", "fraction", "worst error", "CPU cost at 642 soft, s/s"),
+            (
+                "preset",
+                "target",
+                "integrator",
+                "fraction",
+                "worst error",
+                "CPU cost, mean 162 + 642, s/s",
+                "CPU cost at 642 soft, s/s",
+            ),
             (
                 (
                     k,
@@ -252,6 +275,7 @@ def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
                     v["integrator"],
                     _g(v["fraction"]),
                     _g(v["worst_error"]),
+                    _g(v["cost_mean"]),
                     _g(v["cost_642_soft"]),
                 )
                 for k, v in chosen.items()
