@@ -7,17 +7,23 @@ fraction times the estimate, that fill the period exactly. So the control period
 never changes; only how finely it is simulated. Because the step follows the model's own estimate,
 the same preset stays stable and keeps its accuracy across mesh sizes, stiffness and mass.
 
-The figures quoted for each preset are the study's (``benchmarks/results/tradeoff.md``, 2 cores):
-*error* is the largest RMS vertex distance to a converged RK4 reference over the run, divided by the
-largest RMS displacement from rest (0.01 = 1 % of the motion), worst over every mesh (162-10242
-vertices), stiffness level (ks = 50-5000 N/m) and workload (press-release, a reach episode) measured;
-*cost* is wall seconds of stepping per simulated second on the paper's 642-vertex sphere.
+The figures quoted for each preset are the study's (``benchmarks/results/tradeoff.md``, made by
+``python -m benchmarks.tradeoff``, 2 cores): *error* is the largest RMS vertex distance to a converged
+RK4 reference over the run, divided by the largest RMS displacement from rest (0.01 = 1 % of the
+motion), worst over every cell measured: meshes of 162-10242 vertices, stiffness ks = 50-5000 N/m and
+both workloads (the paper's press-release and a CavityReach-like episode); *cost* is CPU seconds of
+stepping per simulated second on one core (the kernel is serial for one environment).
 
-| preset | integrator | step | worst error | cost at 642 vertices, s/s |
-|---|---|---|---|---|
-| fast | semi_implicit_euler | 0.9 x estimate | 6.4 % | 0.027 |
-| balanced | rk4 | 0.9 x estimate | 0.57 % | 0.055 |
-| accurate | rk4 | 0.25 x estimate | 0.0018 % | 0.19 |
+| preset | integrator | step | worst error | cost, 162 vertices | cost, 642 vertices |
+|---|---|---|---|---|---|
+| fast | semi_implicit_euler | <= 0.9 x estimate | 9.2 % | 0.0032 s/s | 0.030 s/s |
+| balanced | rk4 | <= 0.5 x estimate | 0.093 % | 0.0089 s/s | 0.061 s/s |
+| accurate | rk4 | <= 0.25 x estimate | 0.006 % | 0.016 s/s | 0.125 s/s |
+
+Each is the cheapest kernel scheme and fraction whose worst error met a target (10 %, 1 %, 0.01 %).
+The estimate linearises the model at rest: a deformation large enough to stiffen it (strain of order
+one) can raise its top frequency past a preset's step; the run is then flagged by the guard, not
+silently wrong.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ class Preset:
     worst_error: float
     """Measured worst relative trajectory error (see the module docstring)."""
     cost_s_per_sim_s: float
-    """Measured wall seconds per simulated second on the 642-vertex sphere, 2 cores."""
+    """Measured CPU seconds per simulated second on the 642-vertex sphere (paper material)."""
     summary: str
     """One line for users: what it is for."""
     options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
@@ -58,25 +64,25 @@ PRESETS: dict[str, Preset] = {
         "fast",
         "semi_implicit_euler",
         0.9,
-        worst_error=0.064,
-        cost_s_per_sim_s=0.027,
-        summary="Training throughput: symplectic Euler near its limit; a few % off the converged motion.",
+        worst_error=0.092,
+        cost_s_per_sim_s=0.030,
+        summary="Training throughput: symplectic Euler near its limit; at most ~9 % off the converged motion",
     ),
     "balanced": Preset(
         "balanced",
         "rk4",
-        0.9,
-        worst_error=0.0057,
-        cost_s_per_sim_s=0.055,
-        summary="The paper's RK4 at its largest safe step: under 1 % off, at about twice the cost of fast.",
+        0.5,
+        worst_error=9.3e-4,
+        cost_s_per_sim_s=0.061,
+        summary="The paper's RK4 at half its limit: under 0.1 % off, at about twice the cost of fast.",
     ),
     "accurate": Preset(
         "accurate",
         "rk4",
         0.25,
-        worst_error=1.8e-5,
-        cost_s_per_sim_s=0.19,
-        summary="Reference-quality RK4 for evaluation and figures: ~1e-5 off, about 7x the cost of fast.",
+        worst_error=6.0e-5,
+        cost_s_per_sim_s=0.125,
+        summary="Reference-quality RK4 for evaluation and figures: ~1e-4 off at most, ~4x the cost of fast.",
     ),
 }
 """The presets by name."""

@@ -118,17 +118,21 @@ def test_any_scene_any_actions_keeps_the_contract(
 
 
 def test_a_step_whose_state_overflows_float32_is_flagged_without_a_warning() -> None:
-    """Regression (found by the property test above): a soft, light sphere pushed hard leaves the
-    rest-state stable step as it stretches, diverges past float32's range within one period, and is
-    flagged - the float32 cast of its (never committed) observation must not warn either."""
+    """Regression (found by the property test above): a soft, light sphere pushed hard stiffens as it
+    stretches, leaves the rest-state stable step (RK4 at 0.9 x the estimate), diverges past float32's
+    range within one period, and is flagged - the float32 cast of its never-committed observation must
+    not warn either (RuntimeWarning is an error in this suite)."""
     overrides = {
         "material.ks": 1.0,
         "material.ks_shape": 1.0,
         "material.total_mass_kg": 1e-3,
         "probes.max_force_n": 1.0,
         "goal.force_fraction_range": [0.0, 0.01],
-        "simulation.preset": "balanced",
+        "simulation.integrator": "rk4",
+        "simulation.dt_s": 0.02 / 405,  # 0.9 x the estimate 5.5e-5 s
+        "simulation.substeps": 405,
     }
     env = CavityReachEnv("sphere", **overrides)
+    assert env.task.scene.simulation.dt_s < env.task.built.stable_dt_s
     infos = _episode(env, np.array([[0.0, 0.5], [0.0, 1.0]], dtype=np.float32))
     assert infos[-1]["unstable"]

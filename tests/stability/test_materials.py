@@ -28,7 +28,7 @@ PERIODS = 10
 
 CORRECT_TOLERANCE = {"explicit_euler": 0.15, "semi_implicit_euler": 0.15, "rk4": 1e-3}
 """Largest relative trajectory error against RK4 at a quarter of the step, at 0.25 x the estimate and a
-small force (the study measured at most ~6 % for the Euler schemes and ~1e-5 for RK4 there)."""
+small force (the study measured at most ~5 % for the Euler schemes and ~6e-5 for RK4 there)."""
 
 INVALID = [
     ("material.ks", -1.0),

@@ -20,9 +20,12 @@ EXPLICIT = ("explicit_euler", "semi_implicit_euler", "rk4")
 LIMIT_FACTOR = {"explicit_euler": (0.97, 1.5), "semi_implicit_euler": (0.97, 1.1), "rk4": (0.97, 1.1)}
 """Measured limit / estimate must lie in this range (1000-step trials, energy x100 = unstable). The
 estimate is the exact linear limit of the top mode at rest, so with a small perturbation semi-implicit
-Euler and RK4 match it to the bisection's 1 %. Explicit Euler's growth just past its limit is slow
-when the top mode is lightly damped (|1 + h lambda| - 1 ~ 2 zeta^2 (h / h* - 1)), so a finite trial
-sees the divergence only some way past the estimate: up to ~1.2x here."""
+Euler and RK4 match it to the bisection's 1 % (the study, benchmarks/results/stability_limits.md: 1.00
+in all six materials on 642 vertices). Explicit Euler's growth just past its limit is slow when the top
+mode is lightly damped (|1 + h lambda|^2 - 1 = 4 zeta^2 (h / h*) (h / h* - 1)), so a finite trial sees
+the divergence only some way past the estimate: 1.2x here (zeta ~ 0.05), and 5.7x in the study at
+zeta = 0.005. The estimate is right; a finite run cannot show it sharply."""
+
 
 MATERIALS = [
     pytest.param({}, id="paper"),
