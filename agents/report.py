@@ -73,6 +73,7 @@ def summarize_scenario(
 ) -> dict[str, Any]:
     """Every number of one scenario's rows."""
     runs = scenario_runs(runs_dir, scenario)
+    (runs_dir / scenario).mkdir(parents=True, exist_ok=True)  # the references' cache lives there
     seeds: list[dict[str, Any]] = []
     for run in runs:
         meta = json.loads((run / "metadata.json").read_text())
@@ -192,6 +193,8 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     shown = [s for s in results if s["ppo"]]
+    if not shown:
+        return
     fig, axes = plt.subplots(len(shown), 2, figsize=(10, 2.8 * len(shown)), squeeze=False)
     colors = {"expert": "tab:green", "random": "tab:orange", "zero": "tab:gray"}
     for row, s in zip(axes, shown, strict=True):

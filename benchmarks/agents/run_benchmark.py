@@ -6,9 +6,9 @@
 Each run is ``python -m agents.train --scenario NAME --seed S`` with the scene's shipped
 hyper-parameters (``scenarios/agents/<scene>.toml``, whose ``total_timesteps`` is the budget),
 in its own process, one after another. Finished runs are kept and skipped, so an interrupted
-benchmark resumes (and two invocations with different ``--scenarios`` can share the work). Then ``python -m agents.report`` evaluates everything on the
-fixed evaluation seeds and writes ``benchmarks/results/agents.md``, ``agents.json`` and
-``agents_curve.png``.
+benchmark resumes (and two invocations with different ``--scenarios`` can share the work). Then
+``python -m agents.report`` evaluates everything on the fixed evaluation seeds and writes
+``benchmarks/results/agents.md``, ``agents.json`` and ``agents_curve.png``.
 """
 
 from __future__ import annotations

@@ -21,8 +21,9 @@ from agents.evaluate import Episode, ci95, eval_seeds, run_episodes
 from agents.policies import PPOPolicy, RandomPolicy, ZeroPolicy, load_ppo
 from agents.train import build_model, train
 
-BUDGET = 20_000
-"""Env steps of the learning test (about a minute on 2 CI cores with the sphere's hyper-parameters)."""
+BUDGET = 30_000
+"""Env steps of the learning test: about 22 CPU seconds with the shipped sphere hyper-parameters;
+measured margins at this budget (training seeds 1, 2) were about twice the noise, at 15k only about one."""
 EPISODES = 30
 
 
