@@ -16,14 +16,17 @@ stepping per simulated second on one core (the kernel is serial for one environm
 
 | preset | integrator | step | worst error | cost, 162 vertices | cost, 642 vertices |
 |---|---|---|---|---|---|
-| fast | semi_implicit_euler | <= 0.9 x estimate | 9.2 % | 0.0032 s/s | 0.030 s/s |
-| balanced | rk4 | <= 0.5 x estimate | 0.093 % | 0.0089 s/s | 0.061 s/s |
-| accurate | rk4 | <= 0.25 x estimate | 0.006 % | 0.016 s/s | 0.125 s/s |
+| fast | semi_implicit_euler | <= 0.9 x estimate | 9.2 % | 0.0029 s/s | 0.023 s/s |
+| balanced | rk4 | <= 0.5 x estimate | 0.093 % | 0.0090 s/s | 0.079 s/s |
+| accurate | rk4 | <= 0.25 x estimate | 0.006 % | 0.017 s/s | 0.16 s/s |
+
+(Costs: mean of the two workloads; the shared machine's noise on them is about +-25 %.)
 
 Each is the cheapest kernel scheme and fraction whose worst error met a target (10 %, 1 %, 0.01 %).
-The estimate linearises the model at rest: a deformation large enough to stiffen it (strain of order
-one) can raise its top frequency past a preset's step; the run is then flagged by the guard, not
-silently wrong.
+Every preset keeps at least 10 % below the estimate, because the estimate linearises the model at
+rest: a deformation large enough to stiffen it (strain of order one) can raise the top frequency past
+the step. Far past it a run blows up and the guard flags it; just past it a run can stay finite but
+wrong for a while (the study: RK4 at 1.14-1.19 x the estimate, unflagged for 0.6 s, 200-300 % off).
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ PRESETS: dict[str, Preset] = {
         "semi_implicit_euler",
         0.9,
         worst_error=0.092,
-        cost_s_per_sim_s=0.030,
+        cost_s_per_sim_s=0.023,
         summary="Training throughput: symplectic Euler near its limit; at most ~9 % off the converged motion",
     ),
     "balanced": Preset(
@@ -73,16 +76,16 @@ PRESETS: dict[str, Preset] = {
         "rk4",
         0.5,
         worst_error=9.3e-4,
-        cost_s_per_sim_s=0.061,
-        summary="The paper's RK4 at half its limit: under 0.1 % off, at about twice the cost of fast.",
+        cost_s_per_sim_s=0.079,
+        summary="The paper's RK4 at half its limit: under 0.1 % off, at about 3x the cost of fast.",
     ),
     "accurate": Preset(
         "accurate",
         "rk4",
         0.25,
         worst_error=6.0e-5,
-        cost_s_per_sim_s=0.125,
-        summary="Reference-quality RK4 for evaluation and figures: ~1e-4 off at most, ~4x the cost of fast.",
+        cost_s_per_sim_s=0.16,
+        summary="Reference-quality RK4 for evaluation and figures: < 1e-4 off, about 6x the cost of fast.",
     ),
 }
 """The presets by name."""
