@@ -10,9 +10,10 @@ the same preset stays stable and keeps its accuracy across mesh sizes, stiffness
 The figures quoted for each preset are the study's (``benchmarks/results/tradeoff.md``, made by
 ``python -m benchmarks.tradeoff``, 2 cores): *error* is the largest RMS vertex distance to a converged
 RK4 reference over the run, divided by the largest RMS displacement from rest (0.01 = 1 % of the
-motion), worst over every cell measured: meshes of 162-10242 vertices, stiffness ks = 50-5000 N/m and
-both workloads (the paper's press-release and a CavityReach-like episode); *cost* is CPU seconds of
-stepping per simulated second on one core (the kernel is serial for one environment).
+motion), worst over every cell where that step was run (162 and 642 vertices at ks = 50, 500 and 5000
+N/m, plus 2562 for RK4) and both workloads (the paper's press-release and a CavityReach-like episode);
+*cost* is CPU seconds of stepping per simulated second on one core (the kernel is serial for one
+environment).
 
 | preset | integrator | step | worst error | cost, 162 vertices | cost, 642 vertices |
 |---|---|---|---|---|---|

@@ -4,7 +4,7 @@ The default scene (``scenarios/sphere.toml``: 162 vertices, RK4 at 2 ms) runs 20
 the fast kernel, in 100 calls of 10^4 substeps, under five probe-force patterns that repeat every five
 calls. Each call is long enough (20 s) for the damped sphere to settle, so every repeat of a pattern must
 end in the same equilibrium: energy neither drifts nor grows, and nothing accumulates in memory.
-Runtime: ~25-45 s on 2 shared cores (one call of 10^4 RK4 substeps is ~0.3 s).
+Runtime: ~17 s on a free core (17 us per substep), ~80 s when the 2 cores are shared with other jobs.
 """
 
 from __future__ import annotations
