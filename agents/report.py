@@ -11,7 +11,9 @@
   ``--target`` success (per seed; "not reached" counts are stated);
 * training cost per seed: wall-clock time (evaluations excluded), CPU time, env steps per second;
 * writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
-  (success rate and goal error against env steps, mean over seeds with a min-max band).
+  (success rate and goal error against env steps, mean over seeds with a min-max band, from the
+  periodic evaluations on the first ``eval_episodes`` evaluation seeds; the reference lines are on
+  those same episodes).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -43,15 +46,26 @@ def t_ci95(values: Any) -> float:
 
 
 def cached_eval(path: Path, policy: str, scenario: str, episodes: int, refresh: bool) -> dict[str, Any]:
-    """The evaluation summary stored at ``path``, or a fresh one (then stored)."""
+    """The evaluation stored at ``path`` (``summary`` and per-episode ``episodes``), or a fresh one."""
     if path.exists() and not refresh:
         stored: dict[str, Any] = json.loads(path.read_text())
-        if stored.get("episodes") == episodes and stored.get("seed") == EVAL_SEED:
+        summary = stored.get("summary", {})
+        if summary.get("episodes") == episodes and summary.get("seed") == EVAL_SEED:
             return stored
     print(f"  evaluating {policy} on {scenario} ({episodes} episodes)", file=sys.stderr, flush=True)
-    summary, _ = evaluate(policy, scenario, episodes)
-    path.write_text(json.dumps(summary, indent=1) + "\n")
-    return summary
+    summary, results = evaluate(policy, scenario, episodes)
+    stored = {"summary": summary, "episodes": [asdict(e) for e in results]}
+    path.write_text(json.dumps(stored, indent=1) + "\n")
+    return stored
+
+
+def first_episodes(stored: dict[str, Any], n: int) -> dict[str, float]:
+    """Success rate and mean goal error (mm) over the first ``n`` episodes of a stored evaluation."""
+    head = stored["episodes"][:n]
+    return {
+        "success_rate": float(np.mean([e["success"] for e in head])),
+        "goal_error_mm": float(np.mean([e["goal_error_m"] for e in head]) * 1e3),
+    }
 
 
 def episodes_to_success(curve: list[dict[str, float]], target: float) -> float | None:
@@ -78,12 +92,14 @@ def summarize_scenario(
     for run in runs:
         meta = json.loads((run / "metadata.json").read_text())
         final = cached_eval(run / f"final_eval_{episodes}.json", f"ppo:{run}", scenario, episodes, refresh)
+        curve_episodes = int(meta["eval_episodes"])
         curve = read_curve(run / "eval_curve.csv")
         seeds.append(
             {
                 "seed": meta["seed"],
                 "run": str(run),
-                "eval": final,
+                "eval": final["summary"],
+                "curve_episodes": curve_episodes,
                 "timesteps": meta["timesteps"],
                 "train_wall_s": meta["train_wall_s"],
                 "cpu_s": meta["cpu_s"],
@@ -92,18 +108,22 @@ def summarize_scenario(
                 "curve": curve,
             }
         )
-    references = {
+    stored = {
         name: cached_eval(
             runs_dir / scenario / f"reference_{name}_{episodes}.json", name, scenario, episodes, refresh
         )
         for name in REFERENCES
     }
+    # The curves' periodic evaluations use the first eval_episodes of the same seeds: so do their lines.
+    n_curve = min((r["curve_episodes"] for r in seeds), default=episodes)
     return {
         "scenario": scenario,
         "episodes": episodes,
         "target": target,
         "ppo": seeds,
-        "references": references,
+        "references": {name: e["summary"] for name, e in stored.items()},
+        "curve_episodes": n_curve,
+        "curve_references": {name: first_episodes(e, n_curve) for name, e in stored.items()},
     }
 
 
@@ -191,6 +211,7 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     shown = [s for s in results if s["ppo"]]
     if not shown:
@@ -212,10 +233,12 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
                 grid, ys.min(axis=0), ys.max(axis=0), color="tab:blue", alpha=0.2, label="min-max"
             )
             for name in REFERENCES:
-                ax.axhline(s["references"][name][key] * scale, color=colors[name], ls="--", lw=1, label=name)
+                value = s["curve_references"][name][key] * scale
+                ax.axhline(value, color=colors[name], ls="--", lw=1, label=name)
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
             ax.set_xlabel("env steps")
             ax.set_ylabel(label)
-            ax.set_title(s["scenario"])
+            ax.set_title(f"{s['scenario']} ({s['curve_episodes']} evaluation episodes per point)")
             ax.grid(alpha=0.3)
         row[1].set_yscale("log")
     axes[0][0].legend(fontsize=7, loc="best")
