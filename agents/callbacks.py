@@ -19,21 +19,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
+from agents.curves import CURVE_FIELDS
 from agents.evaluate import EVAL_SEED, eval_seeds, run_episodes, summarize
 from agents.policies import PPOPolicy
-
-CURVE_FIELDS = (
-    "timesteps",
-    "episodes",
-    "wall_s",
-    "success_rate",
-    "goal_error_mm",
-    "effort",
-    "steps_to_success",
-    "eval_wall_s",
-)
-"""Columns of ``eval_curve.csv``: env steps and training episodes so far, training wall-clock time
-(evaluations excluded), then the evaluation's summary."""
 
 
 class FixedSeedEval(BaseCallback):
@@ -143,12 +131,3 @@ class FixedSeedEval(BaseCallback):
             if norm is not None:
                 norm.save(str(self.run_dir / "best_vecnormalize.pkl"))
         return summary
-
-
-def read_curve(path: Path) -> list[dict[str, float]]:
-    """Rows of an ``eval_curve.csv`` as floats (``steps_to_success`` NaN where no episode succeeded)."""
-    with open(path, newline="") as f:
-        return [
-            {k: float(v) if v not in ("", "None") else float("nan") for k, v in row.items()}
-            for row in csv.DictReader(f)
-        ]

@@ -6,8 +6,10 @@ every periodic evaluation during training meets the same probe sites and goals.
 
 Per episode: success (the goal is reached at the episode's last step), the final RMS goal error,
 the mean effort (``info["action_effort"]``, mean over probes of ``(|F| / max_force_n)^2``), the
-first step at which the goal was reached, the return. With ``--json`` the last stdout line is one
-JSON object (:func:`summarize`'s keys; other tools read it, so its keys only ever grow)::
+first step at which the goal was reached, the return; for a trained run also its episodes to
+success (training episodes until its periodic evaluation first reached 80 %). With ``--json`` the
+last stdout line is one JSON object (:data:`JSON_KEYS`; other tools read it, so its keys only
+ever grow)::
 
     python -m agents.evaluate --scenario sphere --policy expert --episodes 50 --json
 """
@@ -25,8 +27,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.curves import episodes_to_success, read_curve
 from agents.envs import make_env
-from agents.policies import Policy, make_policy
+from agents.policies import Policy, make_policy, resolve_run
 from cavity_env.scene import DEFAULT_SCENARIO
 
 EVAL_SEED = 1_000_000
@@ -47,6 +50,7 @@ JSON_KEYS = (
     "return",
     "unstable_rate",
     "wall_s",
+    "episodes_to_success",
 )
 """Keys of the ``--json`` object, in order; ``*_ci95`` are half-widths over the episodes."""
 
@@ -120,7 +124,12 @@ def ci95(values: Any) -> float:
 
 
 def summarize(
-    episodes: list[Episode], scenario: str, policy: str, seed: int, wall_s: float
+    episodes: list[Episode],
+    scenario: str,
+    policy: str,
+    seed: int,
+    wall_s: float,
+    episodes_to_success: float | None = None,
 ) -> dict[str, Any]:
     """The evaluation summary (:data:`JSON_KEYS`): rates 0..1, errors in mm, means over episodes."""
     success = np.array([e.success for e in episodes], dtype=np.float64)
@@ -143,6 +152,9 @@ def summarize(
         "return": float(np.mean([e.episode_return for e in episodes])),
         "unstable_rate": float(np.mean([e.unstable for e in episodes])),
         "wall_s": round(wall_s, 3),
+        # Of a trained run: training episodes until its periodic evaluation first reached 80 % (None
+        # for the references, for a run that never got there, or a model without its run folder).
+        "episodes_to_success": episodes_to_success,
     }
     assert tuple(out) == JSON_KEYS
     return out
@@ -160,7 +172,18 @@ def evaluate(
         wall = time.perf_counter() - start
     finally:
         env.close()
-    return summarize(results, scenario, policy_spec, seed, wall), results
+    return summarize(results, scenario, policy_spec, seed, wall, training_episodes(policy_spec)), results
+
+
+def training_episodes(policy_spec: str) -> float | None:
+    """Episodes to success of a ``ppo:PATH`` run, from the ``eval_curve.csv`` beside its config."""
+    if not policy_spec.startswith("ppo:"):
+        return None
+    config = resolve_run(policy_spec.removeprefix("ppo:")).config
+    curve = None if config is None else config.parent / "eval_curve.csv"
+    if curve is None or not curve.exists():
+        return None
+    return episodes_to_success(read_curve(curve))
 
 
 def _parser() -> argparse.ArgumentParser:

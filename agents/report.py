@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.callbacks import read_curve
+from agents.curves import episodes_to_success, read_curve
 from agents.evaluate import EVAL_SEED, evaluate
 
 REFERENCES = ("expert", "random", "zero")
@@ -66,14 +66,6 @@ def first_episodes(stored: dict[str, Any], n: int) -> dict[str, float]:
         "success_rate": float(np.mean([e["success"] for e in head])),
         "goal_error_mm": float(np.mean([e["goal_error_m"] for e in head]) * 1e3),
     }
-
-
-def episodes_to_success(curve: list[dict[str, float]], target: float) -> float | None:
-    """Training episodes at the first periodic evaluation with success >= ``target`` (None if never)."""
-    for row in curve:
-        if row["success_rate"] >= target:
-            return row["episodes"]
-    return None
 
 
 def scenario_runs(runs_dir: Path, scenario: str) -> list[Path]:

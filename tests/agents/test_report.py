@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from agents.config import load_config
-from agents.report import episodes_to_success, main, t_ci95
+from agents.curves import episodes_to_success
+from agents.report import main, t_ci95
 from agents.train import train
 
 from .test_smoke import TINY

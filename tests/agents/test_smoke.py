@@ -49,6 +49,8 @@ def test_train_save_load_evaluate(name: str, tmp_path: Path) -> None:
     summary, episodes = evaluate(f"ppo:{run}", name, episodes=2)
     assert tuple(summary) == JSON_KEYS and len(episodes) == 2
     assert summary["scenario"] == name and 0.0 <= summary["success_rate"] <= 1.0
+    ets = summary["episodes_to_success"]  # from the run's curve: None unless it reached 80 %
+    assert ets is None or ets >= 0
 
 
 def test_resume_continues_the_run(tmp_path: Path) -> None:
