@@ -294,8 +294,11 @@ def apply(config: TrainConfig, overrides: Mapping[str, Any], where: str) -> Trai
 def load_config(
     scenario: str | None = None, overrides: Mapping[str, Any] | None = None, config_file: Path | None = None
 ) -> TrainConfig:
-    """Resolve a config: defaults and the scene's hyper-parameter file (or a saved ``config_file``
-    as it ran), then ``overrides`` (``scenario`` among them counts as ``scenario``)."""
+    """Defaults and the scene's file (or a saved ``config_file``), then ``overrides`` on top.
+
+    ``scenario`` may also come in ``overrides``; with ``config_file`` the saved config is taken as it
+    ran (its scene's file is not read again).
+    """
     overrides = dict(overrides or {})
     scenario = overrides.pop("scenario", None) or scenario
     if config_file is not None:

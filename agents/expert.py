@@ -139,6 +139,7 @@ class Expert:
             return np.asarray(lsq_linear(columns, target, bounds=(lower, 1.0)).x, dtype=np.float64)
 
         def residual(a: FloatArray) -> FloatArray:
+            """Linear-model marker error of action ``a`` (scaled, 3 M)."""
             return sens @ self.force_components(a) - target
 
         # Start from the normal-only solution (tangents at zero): inside the cone and usually close.

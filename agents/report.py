@@ -128,6 +128,7 @@ def ppo_row(s: dict[str, Any]) -> dict[str, str]:
     evals = [r["eval"] for r in s["ppo"]]
 
     def col(key: str) -> tuple[float, float]:
+        """Mean over seeds of ``key`` and its t half-width (NaN where no seed has a value)."""
         v = [e[key] for e in evals if e[key] is not None]
         return (float(np.mean(v)), t_ci95(v)) if v else (math.nan, 0.0)
 
