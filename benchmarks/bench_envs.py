@@ -57,6 +57,7 @@ import numba
 import numpy as np
 
 import cavity_env  # noqa: F401  (registers the ids)
+from benchmarks.machine import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -327,17 +328,6 @@ def plan(quick: bool) -> list[tuple[str, int]]:
     pairs += [("native+sb3", n) for n in sizes if n > 1]
     pairs += [("native-fast", n) for n in sizes if n >= 64]
     return pairs
-
-
-def cpu_model() -> str:
-    """The CPU model from /proc/cpuinfo (or platform's guess)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _rate(rows: list[Row], scenario: str, config: str, n: int) -> float | None:

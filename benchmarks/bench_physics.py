@@ -36,6 +36,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from benchmarks.machine import cpu_model
 from cavity_env.physics import INTEGRATORS, Model, State, kernels, simulate, stable_dt, top_mode
 
 KERNEL = ("explicit_euler", "semi_implicit_euler", "rk4")
@@ -338,14 +339,7 @@ def side_studies(budget: float, repeats: int) -> dict[str, float]:
 
 def machine(load_start: tuple[float, ...]) -> str:
     """nproc, CPU model, library versions, thread count and load averages."""
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     load = os.getloadavg()
     return (
         f"{os.cpu_count()} CPUs (nproc), {cpu}; numba {numba.__version__} with {numba.get_num_threads()} "

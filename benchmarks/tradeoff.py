@@ -35,6 +35,7 @@ import numpy as np
 from benchmarks import tradeoff_mujoco as mj
 from benchmarks import tradeoff_report as report
 from benchmarks import tradeoff_runs as tr
+from benchmarks.machine import cpu_model
 from benchmarks.tradeoff_runs import FRACTIONS, LIMIT_STEPS
 from cavity_env.physics import step
 
@@ -456,14 +457,7 @@ def machine_info() -> dict[str, str]:
     import mujoco
     import numba
 
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
