@@ -104,7 +104,7 @@ class Expert:
         f_ext = probes.vertex_forces(w, forces)
         scene = task.scene
         settled = goals.settle(task.model, scene.simulation, f_ext, task.settle_steps, scene.source)
-        return T.achieved_goal(task, settled.x)
+        return T.achieved_goal(task, settled)
 
     def sensitivity(self, frames: FloatArray, weights: FloatArray) -> FloatArray:
         """Marker response per newton along each probe axis at rest, (3 M, K * 3): column k*3+c, axis c.

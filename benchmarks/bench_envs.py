@@ -31,7 +31,8 @@ compiled code, which every process pays once. For ``subproc`` it is the workers'
 libraries, which is the real cost of that design.
 
 The physics ceiling: the batched kernel alone at B = 64 (control substeps plus the reset's settling,
-per env-step); the native env cannot beat it, and the gap is the per-step overhead around it.
+per env-step, each in its own precision); the native env cannot beat it, and the gap is the per-step
+overhead around it.
 """
 
 from __future__ import annotations
@@ -248,10 +249,14 @@ def measure(scenario: str, config: str, n: int, quick: bool) -> Row:
 
 
 def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
-    """The batched kernel alone at B = n: env-substeps/s and the env-steps/s it allows with resets."""
+    """The batched kernel alone at B = n: its rates and the env-steps/s they allow with resets.
+
+    Control steps run in the model's dtype; goal settling in ``[goal] settle_dtype``: each is timed on
+    its own model, and one env-step costs its substeps plus ``settle_steps / max_steps`` settle steps.
+    """
     from cavity_env.envs import core
     from cavity_env.envs.reach import load_task
-    from cavity_env.physics import step
+    from cavity_env.physics import State, step
 
     task = load_task(scenario)
     sim = task.scene.simulation
@@ -259,30 +264,38 @@ def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
     core.reset(task, batch, list(range(n)), [np.random.default_rng(b) for b in range(n)])
     force = np.random.default_rng(0).normal(0.0, 1e-3, batch.physics.x.shape)
 
-    def run() -> None:
-        step(task.model, batch.physics, force, sim.dt_s, substeps=sim.substeps, integrator=sim.integrator)
+    def per_substep(model: Any, state: State) -> float:
+        def run() -> None:
+            step(model, state, force, sim.dt_s, substeps=sim.substeps, integrator=sim.integrator)
 
-    run()
-    best = math.inf
-    for _ in range(10):
-        t0 = time.perf_counter()
         run()
-        best = min(best, time.perf_counter() - t0)
-    per_env_substep = best / (n * sim.substeps)
-    per_env_step = per_env_substep * (sim.substeps + task.settle_steps / task.scene.episode.max_steps)
-    return {"env_substeps_per_s": 1.0 / per_env_substep, "env_steps_per_s": 1.0 / per_env_step}
+        best = math.inf
+        for _ in range(10):
+            t0 = time.perf_counter()
+            run()
+            best = min(best, time.perf_counter() - t0)
+        return best / (n * sim.substeps)
+
+    control = per_substep(task.model, batch.physics)
+    settle_model = task.settle_model
+    settle = per_substep(settle_model, settle_model.state(n))
+    max_steps = task.scene.episode.max_steps
+    per_env_step = control * sim.substeps + settle * task.settle_steps / max_steps
+    return {
+        "env_substeps_per_s": 1.0 / control,
+        "settle_substeps_per_s": 1.0 / settle,
+        "env_steps_per_s": 1.0 / per_env_step,
+        "settle_share": settle * task.settle_steps / max_steps / per_env_step,
+    }
 
 
-PROFILE_GROUPS = (
-    ("physics kernel", (("kernels/_core.py", "run_parallel"), ("kernels/_core.py", "run_serial"))),
-    ("divergence guard (physics unstable_mask)", (("physics/stability.py", "unstable_mask"),)),
-    (
-        "volume and shape diagnostics",
-        (("physics/diagnostics.py", "volume_ratio"), ("physics/diagnostics.py", "shape_error")),
-    ),
+PROFILE_GROUPS: tuple[tuple[str, tuple[tuple[str, str, str | None], ...]], ...] = (
+    ("physics kernel, control steps", (("physics/simulate.py", "step", "step_batch"),)),
+    ("goal settling at resets (kernel and guard)", (("envs/goals.py", "settle", None),)),
+    ("state summary (guard and diagnostics, one compiled pass)", (("envs/core.py", "summarize", None),)),
 )
-"""Where a native step's time goes: the cumulative time of these (file, function) entries, which do not
-nest in one another; the rest of the time is the envs code and the NumPy calls it makes."""
+"""Where a native step's time goes: the cumulative time of these (file, function, caller or None)
+entries, which do not nest in one another; the rest is the envs code and the NumPy calls it makes."""
 
 
 def profile_native(scenario: str, n: int = 64) -> dict[str, float]:
@@ -310,8 +323,13 @@ def profile_native(scenario: str, n: int = 64) -> dict[str, float]:
     shares = dict.fromkeys([g for g, _ in PROFILE_GROUPS], 0.0)
     for (file, _, name), v in stats.items():
         for group, keys in PROFILE_GROUPS:
-            if any(file.endswith(f) and name == fn for f, fn in keys):
-                shares[group] += v[3] / total
+            for f, fn, caller in keys:
+                if not (file.endswith(f) and name == fn):
+                    continue
+                if caller is None:
+                    shares[group] += v[3] / total
+                else:  # only the time spent under calls from ``caller``: v[4] = {caller: (cc, nc, tt, ct)}
+                    shares[group] += sum(c[3] for (_, _, cn), c in v[4].items() if cn == caller) / total
     shares["NumPy and Python in envs/ (task, core, vector env)"] = 1.0 - sum(shares.values())
     vec.close()
     return shares
@@ -394,9 +412,9 @@ def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
             out += [
                 "",
                 f"Physics ceiling (kernel alone, B = 64): {ceiling['env_substeps_per_s']:,.0f}"
-                " env-substeps/s ="
-                f" {ceiling['env_steps_per_s']:,.0f} env-steps/s with {substeps} substeps per step and the"
-                f" reset's {settle} settle steps spread over {max_steps} steps{share}.",
+                f" env-substeps/s for control steps and {ceiling['settle_substeps_per_s']:,.0f} for goal"
+                f" settling = {ceiling['env_steps_per_s']:,.0f} env-steps/s with {substeps} substeps per step"
+                f" and the reset's {settle} settle steps spread over {max_steps} steps{share}.",
             ]
         out += [
             "",
@@ -430,57 +448,50 @@ def why(rows: list[Row], ceilings: dict[str, dict[str, float]], profile: dict[st
     """What bounds the native env: the physics ceiling, the profile, the reset's share."""
     scenario = SCENARIOS[0] if SCENARIOS[0] in ceilings else next(iter(ceilings))
     max_steps, _, substeps, settle = episode_steps(scenario)
-    ceiling = ceilings[scenario]["env_steps_per_s"]
+    c = ceilings[scenario]
     native = _rate(rows, scenario, "native", 64)
-    reset_share = settle / max_steps / (substeps + settle / max_steps)
+    from cavity_env.envs.reach import load_task
+
+    task = load_task(scenario)
+    integrator, dtype = task.scene.simulation.integrator, task.model.dtype
+    settle_dtype = task.settle_model.dtype
     out = [
         "",
         "## Why",
         "",
-        f"* The native env is bound by the physics. On {scenario} one env-step is {substeps} physics"
-        f" substeps, and each reset settles the new goal for {settle} substeps, i.e."
-        f" {settle / max_steps:g} more per step over a {max_steps}-step episode: {reset_share:.0%} of the"
-        " physics is goal settling. The kernel alone"
-        f" allows {ceiling:,.0f} env-steps/s at B = 64 in this run",
+        f"* The native env is bound by the physics. On {scenario} one env-step is {substeps} {integrator}"
+        f" substeps in {dtype}, and each reset settles the new goal for {settle} substeps"
+        f" ({settle / max_steps:g} per step over a {max_steps}-step episode) in {settle_dtype}"
+        " (`[goal] settle_dtype`), which the kernel"
+        f" runs {c['settle_substeps_per_s'] / c['env_substeps_per_s']:.1f}x as fast: settling is"
+        f" {c['settle_share']:.0%} of the physics. The kernel alone allows {c['env_steps_per_s']:,.0f}"
+        " env-steps/s at B = 64 in this run",
     ]
     if native:
-        out[-1] += f" and the native env reaches {native / ceiling:.0%} of that."
-    out[-1] += (
-        " At this machine's load the 10,000 target is out of reach of any env-side change; unloaded, the"
-        " kernel's 125k env-substeps/s at B = 64 (shared/MEASURED.md) would allow about"
-        f" {125_000 / (substeps + settle / max_steps):,.0f}. Reaching 10,000 needs a cheaper scene (shorter"
-        " settling, as the colon scene's 0.3 s; fewer substeps; or semi-implicit Euler, 4.2-4.6x cheaper"
-        " than RK4 per step) - scene and physics decisions outside the env."
-    )
-    fast = [r for r in rows if r.scenario == scenario and r.config == "native-fast"]
-    if fast and native:
-        top = max(fast, key=lambda r: r.best_env_steps_per_s)
-        out[-1] += (
-            f" The shipped `fast` preset reached {top.best_env_steps_per_s:,.0f} env-steps/s"
-            f" (B = {top.num_envs}), {top.best_env_steps_per_s / native:.1f}x the default at B = 64: its"
-            " Euler step is cheaper, but it also refines the step (more substeps per control period and"
-            " more settle steps per reset)."
-        )
+        out[-1] += f", and the native env reaches {native / c['env_steps_per_s']:.0%} of that."
     if profile:
         parts = ", ".join(f"{name} {share:.0%}" for name, share in profile.items())
         out.append(
             f"* Profile of one native episode at B = 64 on {scenario} (cProfile, cumulative time): {parts}."
         )
-        out.append(
-            "  The guard and the volume diagnostic gather (B, E, 3) and (B, F, 3) arrays by fancy indexing"
-            " every step; rewritten in NumPy (einsum norms, a hand-written cross product) they saved about"
-            " 5 % of a step in a prototype; computing them in the kernel's last substep would save most of"
-            " their share. Both live in physics/, outside this work."
-        )
     sub = _rate(rows, scenario, "subproc", 2)
     if native and sub:
         out.append(
-            f"* Against SubprocVecEnv (2 processes, {sub:,.0f} env-steps/s): both use the two cores, so the"
-            " native env's gain is only what SB3 pays around the physics (per-env Python, pickling and IPC)"
-            " plus the kernel's across-env SIMD layout, which starts at 32 envs (2 threads x 16 lanes): at"
-            " B = 16 it runs the scalar layout, 8 envs per thread, which on loaded cores is hardly faster"
-            " than DummyVecEnv. A ratio of 5x would need the physics to be a small part of a step; here it"
-            " is most of it."
+            f"* Against SubprocVecEnv (2 processes, {sub:,.0f} env-steps/s): both use the two cores. The"
+            " native env makes one kernel call per control step for all envs, in the across-env SIMD layout"
+            " (from 32 envs: 2 threads x 16 lanes), and one compiled pass for the guard and diagnostics;"
+            " each SubprocVecEnv worker steps one env in the scalar layout and adds per-env Python, pickling"
+            " and IPC. At B = 16 the native env runs the scalar layout too (8 envs per thread), so its gain"
+            " there is the per-env overhead alone."
+        )
+    fast = [r for r in rows if r.scenario == scenario and r.config == "native-fast"]
+    if fast and native:
+        top = max(fast, key=lambda r: r.best_env_steps_per_s)
+        out.append(
+            f"* The `fast` preset (semi-implicit Euler near its stable step; not the default scene) reached"
+            f" {top.best_env_steps_per_s:,.0f} env-steps/s (B = {top.num_envs}),"
+            f" {top.best_env_steps_per_s / native:.1f}x the default at B = 64: its step is cheaper, but it"
+            " also takes more, shorter steps per control period and per goal settling."
         )
     return out
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
 from cavity_env.envs.task import BoolArray, Task
-from cavity_env.physics import shape_error, step, unstable_mask, volume_ratio
+from cavity_env.physics import StateSummary, state_summary, step
 from cavity_env.physics.model import FloatArray, IntArray, State
 
 INFO_KEYS = (
@@ -65,6 +65,10 @@ class Batch:
     """Last finite ``observation`` vectors, (B, 6 M + 9 K), float32."""
     achieved: NDArray[np.float32]
     """Last finite scaled marker displacements, (B, 3 M), float32."""
+    shape_error: FloatArray
+    """Shape error of the last finite state, (B,) (see :class:`~cavity_env.physics.StateSummary`)."""
+    volume_ratio: FloatArray
+    """Volume ratio of the last finite state, (B,)."""
     hold: IntArray
     """Consecutive successful steps, (B,), int64."""
     unstable: BoolArray
@@ -92,6 +96,8 @@ def new_batch(task: Task, size: int) -> Batch:
         desired=np.zeros((size, task.goal_dim), dtype=np.float32),
         obs=np.zeros((size, task.obs_dim), dtype=np.float32),
         achieved=np.zeros((size, task.goal_dim), dtype=np.float32),
+        shape_error=np.zeros(size),
+        volume_ratio=np.ones(size),
         hold=np.zeros(size, dtype=np.int64),
         unstable=np.zeros(size, dtype=bool),
     )
@@ -132,28 +138,37 @@ def check_action(task: Task, action: Any, batch: int | None = None) -> tuple[Flo
 
 
 def _commit(
-    task: Task, batch: Batch, ok: BoolArray, new: State, forces: FloatArray, obs: NDArray[np.float32]
+    task: Task,
+    batch: Batch,
+    ok: BoolArray,
+    new: State,
+    summary: StateSummary,
+    forces: FloatArray,
+    obs: NDArray[np.float32],
 ) -> None:
-    """Adopt the new state, forces and observation of the envs in ``ok``; the others keep their last."""
+    """Adopt the new state, its diagnostics, forces and observation of the envs in ``ok``; the others
+    keep their last."""
     if ok.all():  # the common case: take the fresh arrays as they are (no masked copies)
         batch.physics = new
+        batch.shape_error = summary.shape_error
+        batch.volume_ratio = summary.volume_ratio
         batch.forces = forces
         batch.obs = obs
         batch.achieved = obs[:, : task.goal_dim].copy()  # the observation starts with the achieved goal
         return
     batch.physics.x[ok] = new.x[ok]
     batch.physics.v[ok] = new.v[ok]
+    batch.shape_error[ok] = summary.shape_error[ok]
+    batch.volume_ratio[ok] = summary.volume_ratio[ok]
     batch.forces[ok] = forces[ok]
     batch.obs[ok] = obs[ok]
     batch.achieved[ok] = obs[ok, : task.goal_dim]
 
 
-def _diagnostics(task: Task, x: FloatArray) -> dict[str, NDArray[Any]]:
-    """Shape error and volume ratio of positions (B, N, 3), each (B,)."""
-    return {
-        "shape_error": shape_error(task.model, x),
-        "volume_ratio": volume_ratio(task.model, x),
-    }
+def summarize(task: Task, state: State) -> StateSummary:
+    """The guard's verdict and the diagnostics of ``state``, on the scene's backend (one pass)."""
+    backend = "numpy" if task.scene.simulation.backend == "numpy" else "auto"
+    return state_summary(task.model, state.x, state.v, backend=backend)
 
 
 def reset(
@@ -182,8 +197,8 @@ def reset(
     weights = probes.patch_weights(model, sites, scene.probes.patch_radius_m)
     goal_forces = probes.action_to_forces(scene.probes, frames, goal_action)
     f_ext = probes.vertex_forces(weights, goal_forces)
-    settled = goals.settle(model, scene.simulation, f_ext, task.settle_steps, scene.source)
-    desired = T.achieved_goal(task, settled.x).astype(np.float32)
+    settled = goals.settle(task.settle_model, scene.simulation, f_ext, task.settle_steps, scene.source, model)
+    desired = T.achieved_goal(task, settled).astype(np.float32)
     if not T.in_bounds(desired).all():
         raise RuntimeError(
             f"{scene.source}: a settled goal exceeds the observation bound {T.OBS_LIMIT:g}; raise [goal]"
@@ -201,6 +216,9 @@ def reset(
     batch.desired[idx] = desired
     batch.hold[idx] = 0
     batch.unstable[idx] = False
+    at_rest = summarize(task, rest_state)
+    batch.shape_error[idx] = at_rest.shape_error
+    batch.volume_ratio[idx] = at_rest.volume_ratio
     obs = T.observation(task, rest_state.x, rest_state.v, sites, batch.forces[idx])
     batch.obs[idx] = obs.astype(np.float32)
     batch.achieved[idx] = batch.obs[idx, : task.goal_dim]
@@ -209,7 +227,8 @@ def reset(
     return {
         "is_success": T.is_success(task, err, np.zeros(idx.size, dtype=bool)),
         "goal_error_m": err,
-        **_diagnostics(task, batch.physics.x[idx]),
+        "shape_error": at_rest.shape_error,
+        "volume_ratio": at_rest.volume_ratio,
         "unstable": np.zeros(idx.size, dtype=bool),
     }
 
@@ -235,9 +254,10 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
             options=sim.options,
         )
         obs = T.observation(task, new.x, new.v, batch.sites, forces)
-        bad = unstable_mask(model, new.x, new.v) | ~T.in_bounds(obs)
+        summary = summarize(task, new)
+        bad = summary.unstable | ~T.in_bounds(obs)
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
-    _commit(task, batch, ~bad, new, forces, obs32)
+    _commit(task, batch, ~bad, new, summary, forces, obs32)
     batch.unstable |= bad
 
     err = T.goal_error_m(task, batch.achieved, batch.desired)
@@ -253,7 +273,8 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
         **{f"reward_{name}": value for name, value in terms.items()},
         "is_success": success,
         "goal_error_m": err,
-        **_diagnostics(task, batch.physics.x),
+        "shape_error": batch.shape_error.copy(),
+        "volume_ratio": batch.volume_ratio.copy(),
         "unstable": bad,
         "action_clipped": np.asarray(clipped, dtype=bool),
         "action_effort": effort_value,

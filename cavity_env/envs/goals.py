@@ -11,10 +11,11 @@ goal, so a perfect agent can always succeed.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from cavity_env.physics import State, step, unstable_mask
+from cavity_env.physics import state_summary, step
 from cavity_env.physics.model import FloatArray, IntArray, Model
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import GoalSpec, ProbeSpec, SimulationSpec
@@ -72,12 +73,30 @@ def settle_steps(goal: GoalSpec, sim: SimulationSpec) -> int:
     return max(1, math.ceil(goal.settle_time_s / sim.dt_s - 1e-9))
 
 
-def settle(model: Model, sim: SimulationSpec, f_ext: FloatArray, steps: int, source: str) -> State:
+def settle_model(model: Model, goal: GoalSpec) -> Model:
+    """The model that settles goals: ``model`` itself, or its copy in ``[goal] settle_dtype``."""
+    return model if model.dtype == goal.settle_dtype else replace(model, dtype=goal.settle_dtype)
+
+
+def settle(
+    model: Model,
+    sim: SimulationSpec,
+    f_ext: FloatArray,
+    steps: int,
+    source: str,
+    physics: Model | None = None,
+) -> FloatArray:
     """Hold the per-vertex forces ``f_ext`` (B, N, 3), N, on the rest state for ``steps`` steps.
+
+    ``model`` is the settling model (:func:`settle_model`) and ``physics`` the env's own (default: the
+    same). Returns the settled positions (B, N, 3), float64, as ``physics``'s rest positions plus the
+    settled displacement, so a float32 settle adds only its round-off, not float32's rounding of the
+    rest shape.
 
     A goal whose settling diverges is a scene error (forces too large for the model at this step),
     not an episode outcome: it raises ``RuntimeError`` rather than hand out a non-finite goal.
     """
+    physics = model if physics is None else physics
     start = model.state(f_ext.shape[0])
     with np.errstate(all="ignore"):  # divergence is detected by the guard just below
         settled = step(
@@ -90,11 +109,14 @@ def settle(model: Model, sim: SimulationSpec, f_ext: FloatArray, steps: int, sou
             backend=sim.backend,
             options=sim.options,
         )
-        bad = unstable_mask(model, settled.x, settled.v)
+        backend = "numpy" if sim.backend == "numpy" else "auto"
+        bad = state_summary(model, settled.x, settled.v, backend=backend).unstable
     if bad.any():
         raise RuntimeError(
             f"{source}: goal sampling diverged: holding an admissible probe force for {steps} steps of"
             f" dt_s = {sim.dt_s:g} s made the simulation unstable; lower [probes] max_force_n,"
             " [goal] force_fraction_range or [simulation] dt_s"
         )
-    return settled
+    displacement = settled.x.astype(np.float64) - model.rest_positions.astype(np.float64)
+    rest: FloatArray = physics.rest_positions.astype(np.float64) + displacement
+    return rest

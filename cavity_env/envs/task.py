@@ -55,6 +55,8 @@ class Task:
     """Length dividing displacements in observations and goals, m."""
     settle_steps: int
     """Physics steps that settle a goal."""
+    settle_model: Model
+    """The model that settles goals: the physics model in ``[goal] settle_dtype``."""
 
     @classmethod
     def from_built(cls, built: BuiltScene) -> Task:
@@ -69,6 +71,7 @@ class Task:
             normals=probes.rest_normals(model),
             length_scale_m=float(scale),
             settle_steps=goals.settle_steps(scene.goal, scene.simulation),
+            settle_model=goals.settle_model(model, scene.goal),
         )
 
     @property

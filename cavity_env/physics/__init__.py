@@ -18,6 +18,7 @@ from cavity_env.physics.integrators import INTEGRATORS, Dynamics, make_integrato
 from cavity_env.physics.model import Model, State, Terms
 from cavity_env.physics.simulate import model_dynamics, step
 from cavity_env.physics.stability import GuardLimits, stable_dt, top_mode, unstable_mask
+from cavity_env.physics.summary import StateSummary, state_summary
 
 __all__ = [
     "INTEGRATORS",
@@ -25,6 +26,7 @@ __all__ = [
     "GuardLimits",
     "Model",
     "State",
+    "StateSummary",
     "Terms",
     "acceleration",
     "enclosed_volume",
@@ -35,6 +37,7 @@ __all__ = [
     "potential_energy",
     "shape_error",
     "stable_dt",
+    "state_summary",
     "step",
     "top_mode",
     "total_energy",

@@ -71,6 +71,24 @@ def signed_volume(x: FloatArray, faces: IntArray) -> FloatArray:
     return np.einsum("bfk,bfk->bf", a, np.cross(b, c)).sum(axis=1) / 6.0
 
 
+def _rest_length_in(dtype: Any, rest: FloatArray, edges: IntArray, rest_length: FloatArray) -> FloatArray:
+    """Rest lengths in a narrower ``dtype`` such that the rounded rest shape is exactly at rest.
+
+    Rounding the float64 lengths would leave every spring off by up to half an ulp of the rounded
+    positions (forces of ~1e-7 N in float32, which a large step amplifies). Instead each length is the
+    edge length of the rounded positions, computed in ``dtype`` in the kernel's order, plus whatever
+    the given length differs from the float64 edge length (zero for a mesh's own lengths, which this
+    keeps exact; a deliberate pre-stress survives).
+    """
+    low = rest.astype(dtype)
+    d = low[edges[:, 0]] - low[edges[:, 1]]
+    length_low = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    d64 = rest[edges[:, 0]] - rest[edges[:, 1]]
+    length64 = np.sqrt(d64[:, 0] * d64[:, 0] + d64[:, 1] * d64[:, 1] + d64[:, 2] * d64[:, 2])
+    out: FloatArray = (length_low.astype(np.float64) + (rest_length - length64)).astype(dtype)
+    return out
+
+
 def _frozen(array: NDArray[Any], dtype: Any) -> NDArray[Any]:
     out = np.array(array, dtype=dtype, copy=True)
     out.setflags(write=False)
@@ -142,10 +160,14 @@ class Model:
         mass = np.asarray(self.mass, dtype=np.float64)
         if not (np.all(np.isfinite(mass)) and np.all(mass > 0.0)):
             raise ValueError("Model.mass: every vertex mass must be finite and > 0")
+        rest64 = np.asarray(self.rest_positions, dtype=np.float64)
         object.__setattr__(self, "rest_positions", _frozen(self.rest_positions, fdt))
         object.__setattr__(self, "faces", _frozen(self.faces, np.int64))
         object.__setattr__(self, "edges", _frozen(self.edges, np.int64))
-        object.__setattr__(self, "rest_length", _frozen(self.rest_length, fdt))
+        rest_length: FloatArray = np.asarray(self.rest_length, dtype=np.float64)
+        if fdt is not np.float64:
+            rest_length = _rest_length_in(fdt, rest64, np.asarray(self.edges), rest_length)
+        object.__setattr__(self, "rest_length", _frozen(rest_length, fdt))
         object.__setattr__(self, "mass", _frozen(self.mass, fdt))
         object.__setattr__(self, "pinned", _frozen(self.pinned, np.bool_))
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))

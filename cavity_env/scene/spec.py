@@ -144,6 +144,11 @@ class GoalSpec:
         (0.3, 1.0), doc="Goal forces as a fraction of max_force_n (difficulty).", ge=0.0, le=1.0
     )
     settle_time_s: float = spec(1.0, doc="Simulated time to settle a sampled goal force.", unit="s", gt=0.0)
+    settle_dtype: Literal["float32", "float64"] = spec(
+        "float32",
+        doc="Precision of goal settling: float32 runs ~2.5x faster than float64, and its goals differ"
+        " from float64 ones by ~1e-4 of success_threshold_m (tests/envs/test_goals.py).",
+    )
     success_threshold_m: float = spec(
         0.002, doc="Success when the RMS marker error is below this.", unit="m", gt=0.0
     )

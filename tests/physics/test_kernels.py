@@ -63,10 +63,30 @@ def test_force_at_and_near_rest_with_shape_damping(rng) -> None:
     _assert_close(actual, expected, 1e-12)
 
 
-def test_force_is_exactly_zero_at_rest() -> None:
-    model = _model(Terms(gravity=False), kd_shape=0.5)
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_force_is_exactly_zero_at_rest(dtype: str) -> None:
+    """Rest is an exact equilibrium in both precisions (float32 lengths are those of its rounded shape)."""
+    model = _model(Terms(gravity=False), dtype=dtype, kd_shape=0.5)
     state = model.state(2)
     assert np.array_equal(kernels.forces(model, state.x, state.v), np.zeros_like(state.x))
+    assert np.array_equal(forces.total_force(model, state.x, state.v), np.zeros_like(state.x))
+    # so no step, however long, moves it
+    moved = simulate.step(model, state, None, 1.0, substeps=50, integrator="explicit_euler")
+    assert np.array_equal(moved.x, state.x) and np.array_equal(moved.v, state.v)
+
+
+def test_float32_rest_lengths_keep_a_prestress() -> None:
+    """Given lengths that differ from the mesh's keep that difference when the model is rounded."""
+    model = _model()
+    stretched = model.replace(rest_length=1.01 * model.rest_length)
+    low = stretched.replace(dtype="float32")
+    np.testing.assert_allclose(low.rest_length, 1.01 * model.rest_length, rtol=2e-7)
+    plain = model.replace(dtype="float32")
+    x = plain.rest_positions
+    d = x[plain.edges[:, 0]] - x[plain.edges[:, 1]]
+    length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    assert np.array_equal(plain.rest_length, length)
+    assert not np.array_equal(plain.rest_length, model.rest_length.astype(np.float32))  # not a plain cast
 
 
 def _step(model: Model, x, v, f, integrator: str, backend: str, substeps: int = 20) -> State:

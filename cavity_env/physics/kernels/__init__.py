@@ -41,7 +41,7 @@ import numba as nb
 import numpy as np
 
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS
-from cavity_env.physics.kernels import _core
+from cavity_env.physics.kernels import _core, _summary
 from cavity_env.physics.model import FloatArray, Model
 
 SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
@@ -99,6 +99,18 @@ class _Prepared:
         self.inv_mass3 = np.ascontiguousarray(np.repeat(model.inv_mass[:, None], 3, axis=1), dtype=dt)
         self.no_force = np.zeros((1, 1, 3), dtype=dt)
         self.dtype = dt
+        # The summary's float64 copies; its rest volume is its own sum at rest, so a ratio is 1 there.
+        self.summary_args = (
+            self.topo[0],
+            self.topo[1],
+            np.ascontiguousarray(model.rest_length, dtype=np.float64),
+            self.topo[3],
+            np.ascontiguousarray(model.rest_positions, dtype=np.float64),
+        )
+        rest_x = np.ascontiguousarray(model.rest_positions[None], dtype=dt)
+        at_rest = np.empty((1, 5))
+        _summary.summary_serial(rest_x, np.zeros_like(rest_x), *self.summary_args, at_rest)
+        self.rest_volume6 = float(at_rest[0, _summary.VOLUME6])
         self._lane_data: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._scratch: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         self._steps: tuple[float, FloatArray] = (float("nan"), np.zeros(4, dtype=dt))
@@ -231,3 +243,30 @@ def forces(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None = No
         out,
     )
     return out
+
+
+SUMMARY_PARALLEL_FROM = 8
+"""Environments from which :func:`summary` spreads them over threads (below, launching costs more)."""
+
+
+def summary(model: Model, x: FloatArray, v: FloatArray) -> dict[str, FloatArray]:
+    """The guard's measures and the shape/volume diagnostics of ``x``, ``v`` (B, N, 3) in one pass.
+
+    Returns float64 (B,) arrays: ``finite`` (1.0 or 0.0), ``max_strain`` (largest ``|L / r - 1|``),
+    ``max_displacement`` (largest distance from rest over the bounding radius), ``shape_error`` and
+    ``volume_ratio``, as :mod:`cavity_env.physics.summary` documents them.
+    """
+    _check(model, x, v, None)
+    prep = _prepared(model)
+    out = np.empty((x.shape[0], 5))
+    parallel = x.shape[0] >= SUMMARY_PARALLEL_FROM and nb.get_num_threads() > 1
+    run = _summary.summary_parallel if parallel else _summary.summary_serial
+    run(x, v, *prep.summary_args, out)
+    radius = model.bounding_radius
+    return {
+        "finite": out[:, _summary.FINITE],
+        "max_strain": out[:, _summary.MAX_STRAIN],
+        "max_displacement": np.sqrt(out[:, _summary.MAX_DISP2]) / radius,
+        "shape_error": np.sqrt(out[:, _summary.SQ_DISP] / model.n_vertices) / radius,
+        "volume_ratio": out[:, _summary.VOLUME6] / prep.rest_volume6,
+    }

@@ -1,0 +1,40 @@
+"""Goal settling precision: float32 goals are float64 goals to far below the success threshold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cavity_env.envs import core
+from cavity_env.envs import task as T
+from cavity_env.scene import SceneError
+
+from .conftest import SCENARIOS, make
+
+BATCH = 12
+
+
+def _goals(scenario: str, **overrides: object) -> tuple[T.Task, np.ndarray, np.ndarray]:
+    task = make(scenario, **overrides).task
+    batch = core.new_batch(task, BATCH)
+    core.reset(task, batch, list(range(BATCH)), [np.random.default_rng(100 + b) for b in range(BATCH)])
+    return task, batch.desired.copy(), batch.goal_action.copy()
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_float32_settling_gives_the_float64_goals(scenario: str) -> None:
+    """Same seeds, same sites and goal actions; the goals differ by < 1e-3 of the success threshold."""
+    task32, goals32, actions32 = _goals(scenario)
+    task64, goals64, actions64 = _goals(scenario, **{"goal.settle_dtype": "float64"})
+    assert task32.settle_model.dtype == "float32" and task64.settle_model is task64.model
+    np.testing.assert_array_equal(actions32, actions64)
+    error = T.goal_error_m(task32, goals32, goals64)
+    size = T.goal_error_m(task32, goals64, np.zeros_like(goals64))
+    threshold = task32.scene.goal.success_threshold_m
+    assert np.all(error < 1e-3 * threshold), error.max() / threshold
+    assert np.all(size > 50.0 * error)  # and the goals themselves are not trivially small
+
+
+def test_settle_dtype_is_validated() -> None:
+    with pytest.raises(SceneError, match=r"\[goal\] settle_dtype.*float16.*float32.*float64"):
+        make(**{"goal.settle_dtype": "float16"})
