@@ -7,6 +7,9 @@ it; the native vector env runs it at B = num_envs. Randomness comes only from th
 caller hands in, one per env, so env ``b`` of a batch sees exactly what a single env with the same
 generator sees.
 
+The guard's verdict and the reported shape error and volume ratio come from one compiled pass over
+the new state (:func:`cavity_env.physics.state_summary`), not from separate NumPy gathers.
+
 Divergence is an outcome: a step whose new state the guard flags (or whose observation would be
 non-finite or out of bounds) is not committed. That env keeps its last finite state and
 observation, reports ``unstable``, and is terminated with a bounded penalty.

@@ -6,6 +6,12 @@ from ``[goal] force_fraction_range``, tangential part inside the friction cone),
 episode's own probe sites from the rest state with the scene's own physics for
 ``settle_time_s``, and the settled marker displacements recorded. Holding that action reaches the
 goal, so a perfect agent can always succeed.
+
+Settling runs in ``[goal] settle_dtype`` (float32 by default), the rest of the physics in the scene's
+own precision. The kernel settles float32 about 2.5x as fast (half the bytes, twice the SIMD lanes),
+and a float32 goal differs from the float64 one by ~1e-4 of ``success_threshold_m``
+(tests/envs/test_goals.py asserts < 1e-3 on every scene): far below what the float32 goal vector and
+the success test can tell apart, and settling was half of the env's physics.
 """
 
 from __future__ import annotations

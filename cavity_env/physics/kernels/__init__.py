@@ -2,7 +2,9 @@
 
 :func:`advance` runs ``substeps`` fixed steps of explicit Euler, semi-implicit Euler or RK4 on a batch
 in place, in one call into compiled code; :func:`forces` returns the kernel's total force so tests can
-hold it against :func:`cavity_env.physics.forces.total_force`. Force terms, update formulas, constants
+hold it against :func:`cavity_env.physics.forces.total_force`; :func:`summary` reads a batch once for
+the divergence guard's measures and the shape and volume diagnostics
+(:func:`cavity_env.physics.state_summary`). Force terms, update formulas, constants
 rounded to the model dtype and the ``SHAPE_DAMPING_EPS`` convention are the reference's; only the order
 of floating-point sums differs (round-off).
 
