@@ -15,13 +15,17 @@ counts env-steps per second of:
 * ``native+sb3``: the same through the SB3 adapter (``agents/sb3_vec.py``), what training uses;
 * ``native-fast``: the native env with the scene override ``simulation.preset = "fast"`` (semi-implicit
   Euler near its stable step), B >= 64: what a cheaper integrator buys (not the default scene).
+* ``native-f32``: the native env with the scene override ``simulation.dtype = "float32"`` (the same RK4
+  steps in single precision), B >= 64: what half the bytes and twice the SIMD lanes buy.
 
 Random uniform actions in [-1, 1] (drawn before timing), whole episodes from a fresh reset, so each
 timed window contains the autoresets in their true proportion (every env resets once per
 ``[episode] max_steps`` steps; a reset settles the new goal, ``settle_steps`` physics steps). Each
-configuration is warmed up (kernel compilation or cache load), then timed over repeats of whole
-episodes with ``time.perf_counter``; the table gives the best repeat (the least disturbed on a shared
-machine), the CSV the median too. Compare ratios within one run.
+configuration of a scenario is built and warmed up (kernel compilation or cache load) first; then
+``ROUNDS`` rounds each time one whole episode of every configuration in turn with
+``time.perf_counter``, so a drift of the shared machine's speed (up to 2x between minutes on the
+machine these results come from) touches every configuration alike. The table gives the best round
+(the least disturbed), the CSV the median too. Compare ratios within one run.
 
 Memory per env: for in-process configurations the ``tracemalloc`` peak (NumPy reports its buffers to
 it) from construction through the first reset and one episode, over B. It counts the env's own
@@ -66,7 +70,7 @@ SCENARIOS = ("sphere", "stomach")
 SIZES = (1, 16, 64, 256)
 TARGET_RATIO = 5.0  # native at B = 64 over SubprocVecEnv (2 processes)
 TARGET_RATE = 10_000.0  # env-steps/s, default scenario, native, 2 cores
-REPEAT_BUDGET_S = 12.0  # stop repeating a configuration after this much timed work
+ROUNDS = 5  # timed episodes per configuration, interleaved across configurations
 
 
 def log(msg: str) -> None:
@@ -160,7 +164,14 @@ def _native_sb3(scenario: str, n: int) -> Runner:
 
 
 def _native_fast(scenario: str, n: int) -> Runner:
-    overrides: dict[str, Any] = {"simulation.preset": "fast"}
+    return _native_overridden(scenario, n, {"simulation.preset": "fast"})
+
+
+def _native_f32(scenario: str, n: int) -> Runner:
+    return _native_overridden(scenario, n, {"simulation.dtype": "float32"})
+
+
+def _native_overridden(scenario: str, n: int, overrides: dict[str, Any]) -> Runner:
     vec = gym.make_vec(
         "CavityReach-v0",
         num_envs=n,
@@ -178,6 +189,7 @@ BUILDERS: dict[str, Callable[[str, int], Runner]] = {
     "native": _native,
     "native+sb3": _native_sb3,
     "native-fast": _native_fast,
+    "native-f32": _native_f32,
 }
 
 
@@ -198,8 +210,21 @@ def _peak_rss_kib(pids: list[int]) -> float:
     return total
 
 
-def measure(scenario: str, config: str, n: int, quick: bool) -> Row:
-    """Time whole episodes of one configuration; memory per env as the module docstring says."""
+@dataclass
+class _Live:
+    """A built configuration awaiting its timed episodes."""
+
+    config: str
+    num_envs: int
+    runner: Runner
+    actions: np.ndarray
+    mem_per_env_kib: float
+    mem_method: str
+    rates: list[float]
+
+
+def _build(scenario: str, config: str, n: int) -> _Live:
+    """Build one configuration, warm it up with one episode and measure its memory per env."""
     max_steps, action_dim, _, _ = episode_steps(scenario)
     in_process = config != "subproc"
     if in_process:
@@ -217,35 +242,50 @@ def measure(scenario: str, config: str, n: int, quick: bool) -> Row:
     else:
         mem = _peak_rss_kib(list(runner.pids)) / n
         method = "worker VmHWM"
-    rates: list[float] = []
-    spent = 0.0
-    max_repeats = 1 if quick else 3
-    while len(rates) < max_repeats and (not rates or spent < REPEAT_BUDGET_S):
-        runner.reset()  # an episode boundary: every timed episode includes its reset
-        t0 = time.perf_counter()
-        for a in actions:
-            runner.step(a)
-        wall = time.perf_counter() - t0
-        spent += wall
-        rates.append(max_steps * n / wall)
-    runner.close()
-    row = Row(
-        scenario=scenario,
-        config=config,
-        num_envs=n,
-        processes=n if config == "subproc" else 1,
-        repeats=len(rates),
-        env_steps=max_steps * n * len(rates),
-        best_env_steps_per_s=max(rates),
-        median_env_steps_per_s=statistics.median(rates),
-        mem_per_env_kib=mem,
-        mem_method=method,
-    )
-    log(
-        f"  {scenario:8s} {config:11s} B={n:<4d} {row.best_env_steps_per_s:9.0f} env-steps/s"
-        f" (median {row.median_env_steps_per_s:.0f}, {len(rates)} x {max_steps} steps) {mem:8.0f} KiB/env"
-    )
-    return row
+    return _Live(config, n, runner, actions, mem, method, [])
+
+
+def measure(scenario: str, pairs: list[tuple[str, int]], quick: bool) -> list[Row]:
+    """Time whole episodes of every configuration of a scenario, interleaved; memory as the docstring says.
+
+    All configurations are built first; then each round runs one episode of every configuration in
+    turn, so a drift in the shared machine's speed touches all of them alike and the ratios of their
+    best rounds compare like with like.
+    """
+    max_steps = episode_steps(scenario)[0]
+    live = [_build(scenario, config, n) for config, n in pairs]
+    rounds = 1 if quick else ROUNDS
+    for r in range(rounds):
+        for item in live:
+            item.runner.reset()  # an episode boundary: every timed episode includes its reset
+            t0 = time.perf_counter()
+            for a in item.actions:
+                item.runner.step(a)
+            item.rates.append(max_steps * item.num_envs / (time.perf_counter() - t0))
+        log(f"  {scenario:8s} round {r + 1}/{rounds} timed")
+    rows = []
+    for item in live:
+        item.runner.close()
+        rows.append(
+            Row(
+                scenario=scenario,
+                config=item.config,
+                num_envs=item.num_envs,
+                processes=item.num_envs if item.config == "subproc" else 1,
+                repeats=len(item.rates),
+                env_steps=max_steps * item.num_envs * len(item.rates),
+                best_env_steps_per_s=max(item.rates),
+                median_env_steps_per_s=statistics.median(item.rates),
+                mem_per_env_kib=item.mem_per_env_kib,
+                mem_method=item.mem_method,
+            )
+        )
+        log(
+            f"  {scenario:8s} {item.config:11s} B={item.num_envs:<4d} {max(item.rates):9.0f} env-steps/s"
+            f" (median {statistics.median(item.rates):.0f}, {len(item.rates)} x {max_steps} steps)"
+            f" {item.mem_per_env_kib:8.0f} KiB/env"
+        )
+    return rows
 
 
 def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
@@ -345,6 +385,7 @@ def plan(quick: bool) -> list[tuple[str, int]]:
     pairs += [("native", n) for n in sizes]
     pairs += [("native+sb3", n) for n in sizes if n > 1]
     pairs += [("native-fast", n) for n in sizes if n >= 64]
+    pairs += [("native-f32", n) for n in sizes if n >= 64]
     return pairs
 
 
@@ -368,7 +409,7 @@ def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
             f"### {scenario} ({max_steps}-step episodes, {substeps} substeps per step,"
             f" {settle}-step settle per reset)",
             "",
-            "env-steps/s (best repeat); in brackets: over SubprocVecEnv (2 processes) and over DummyVecEnv at"
+            "env-steps/s (best round); in brackets: over SubprocVecEnv (2 processes) and over DummyVecEnv at"
             " the same B",
             "",
             "| config | " + " | ".join(f"B = {n}" for n in sizes) + " |",
@@ -387,6 +428,7 @@ def tables(rows: list[Row], ceilings: dict[str, dict[str, float]]) -> list[str]:
             ("native", "native vector env"),
             ("native+sb3", "native + SB3 adapter"),
             ("native-fast", "native, `simulation.preset = fast` (not the default scene)"),
+            ("native-f32", "native, `simulation.dtype = float32` (not the default scene)"),
         ):
             cells = []
             for n in sizes:
@@ -484,6 +526,28 @@ def why(rows: list[Row], ceilings: dict[str, dict[str, float]], profile: dict[st
             " and IPC. At B = 16 the native env runs the scalar layout too (8 envs per thread), so its gain"
             " there is the per-env overhead alone."
         )
+    for name, ceiling in ceilings.items():
+        sub_n = _rate(rows, name, "subproc", 2)
+        if not sub_n:
+            continue
+        bound = ceiling["env_steps_per_s"] / sub_n
+        verdict = (
+            "room for the 5x target"
+            if bound >= TARGET_RATIO
+            else f"so no env-side change reaches {TARGET_RATIO:g}x there; only cheaper physics can"
+        )
+        line = (
+            f"* The ceiling against the ratio target: on {name} the kernel alone allows"
+            f" {ceiling['env_steps_per_s']:,.0f} env-steps/s at B = 64, {bound:.1f}x SubprocVecEnv,"
+            f" {verdict}."
+        )
+        f32 = _rate(rows, name, "native-f32", 64)
+        if f32:
+            line += (
+                f" The same scene in float32 (`simulation.dtype`) runs {f32:,.0f} at B = 64"
+                f" ({f32 / sub_n:.1f}x SubprocVecEnv)."
+            )
+        out.append(line)
     fast = [r for r in rows if r.scenario == scenario and r.config == "native-fast"]
     if fast and native:
         top = max(fast, key=lambda r: r.best_env_steps_per_s)
@@ -549,8 +613,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"{scenario}:")
         ceilings[scenario] = physics_ceiling(scenario)
         log(f"  physics ceiling {ceilings[scenario]['env_steps_per_s']:,.0f} env-steps/s at B = 64")
-        for config, n in plan(args.quick):
-            rows.append(measure(scenario, config, n, args.quick))
+        rows += measure(scenario, plan(args.quick), args.quick)
     log("profiling the native env at B = 64")
     profile = profile_native(args.scenarios[0])
     load_end = os.getloadavg()
@@ -567,8 +630,8 @@ def main(argv: list[str] | None = None) -> int:
         f" (a load above {cores} means other jobs shared these cores: absolute rates are low, ratios hold).",
         "",
         "Method: see the docstring of `benchmarks/bench_envs.py` (random actions, whole episodes with their"
-        " resets, best of up to 3 repeats; memory by tracemalloc for in-process configs, worker peak RSS for"
-        " SubprocVecEnv).",
+        f" resets; {ROUNDS} rounds, each timing one episode of every configuration in turn, best round"
+        " reported; memory by tracemalloc for in-process configs, worker peak RSS for SubprocVecEnv).",
     ]
     tail = why(rows, ceilings, profile)
     lines = ["# Env throughput", "", *header, "", *tables(rows, ceilings), *targets(rows), *tail]

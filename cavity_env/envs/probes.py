@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -194,10 +195,27 @@ def action_to_forces(spec: ProbeSpec, frames: FloatArray, action: FloatArray) ->
 def vertex_forces(weights: FloatArray, forces: FloatArray) -> FloatArray:
     """Per-vertex external forces ``sum_k w_kn F_k``, (B, N, 3), N, from weights (B, K, N).
 
-    Summed probe by probe (K is small) rather than with einsum, whose summation order can change
-    with the batch size: an env's forces must not depend on how many envs share the batch.
+    Summed probe by probe, k = 0, 1, ..., in one compiled loop (no temporaries); no BLAS or einsum,
+    whose summation order can change with the batch size: an env's forces must not depend on how many
+    envs share the batch.
     """
-    out = weights[:, 0, :, None] * forces[:, 0, None, :]
-    for k in range(1, weights.shape[1]):
-        out = out + weights[:, k, :, None] * forces[:, k, None, :]
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    f = np.ascontiguousarray(forces, dtype=np.float64)
+    if w.ndim != 3 or f.shape != (w.shape[0], w.shape[1], 3):
+        raise ValueError(
+            f"vertex_forces: weights {w.shape} and forces {f.shape} must be (B, K, N) and (B, K, 3)"
+        )
+    out = np.empty((w.shape[0], w.shape[2], 3))
+    _vertex_forces(w, f, out)
     return out
+
+
+@nb.njit(cache=True)  # type: ignore[misc]
+def _vertex_forces(weights, forces, out):  # type: ignore[no-untyped-def]
+    for b in range(weights.shape[0]):
+        for i in range(weights.shape[2]):
+            for c in range(3):
+                total = weights[b, 0, i] * forces[b, 0, c]
+                for k in range(1, weights.shape[1]):
+                    total = total + weights[b, k, i] * forces[b, k, c]
+                out[b, i, c] = total

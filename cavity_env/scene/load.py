@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import replace
@@ -68,13 +69,32 @@ def parse_scene(
     data: Mapping[str, Any], *, source: str = "<dict>", overrides: Mapping[str, Any] | None = None
 ) -> Scene:
     """Validate a raw scene table (as read from TOML) into a :class:`Scene`."""
-    raw = apply_overrides(dict(data), overrides or {}, source=source)
+    overrides = overrides or {}
+    raw = apply_overrides(dict(data), overrides, source=source)
     if "source" in raw:
         raise SceneError(f"{source}: top level: 'source' is set by the loader, not by the file")
-    scene = from_dict(Scene, raw, source=source)
-    scene = replace(scene, source=source)
-    check_scene(scene)
+    try:
+        scene = from_dict(Scene, raw, source=source)
+        scene = replace(scene, source=source)
+        check_scene(scene)
+    except SceneError as err:
+        blamed = _override_behind(str(err), overrides)
+        if blamed is None:
+            raise
+        raise SceneError(f"{err} (set by the override {blamed!r} = {overrides[blamed]!r})") from err
     return scene
+
+
+def _override_behind(message: str, overrides: Mapping[str, Any]) -> str | None:
+    """The dotted override whose key a validation ``message`` names, if any (the file is not to blame)."""
+    for dotted in overrides:
+        *tables, key = dotted.split(".")
+        where = f"[{'.'.join(tables)}]" if tables else "top level:"
+        if f"{where} {key} " in message or f"{where} {key}:" in message:
+            return dotted
+        if where in message and "unknown key" in message and re.search(rf"\b{re.escape(key)}\b", message):
+            return dotted
+    return None
 
 
 def check_scene(scene: Scene) -> None:

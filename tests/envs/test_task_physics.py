@@ -79,6 +79,20 @@ def test_patch_forces_sum_to_the_commanded_force(scenario: str) -> None:
     assert np.allclose(per_vertex.sum(axis=1), forces.sum(axis=1), rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("probes_k", [1, 2, 3])
+def test_vertex_forces_are_the_probe_by_probe_sum_whatever_the_batch(probes_k: int) -> None:
+    """The compiled spread equals sum_k w_k F_k taken in probe order, bit for bit, row by row."""
+    rng = np.random.default_rng(probes_k)
+    w, f = rng.random((9, probes_k, 50)), rng.standard_normal((9, probes_k, 3))
+    expected = w[:, 0, :, None] * f[:, 0, None, :]
+    for k in range(1, probes_k):
+        expected = expected + w[:, k, :, None] * f[:, k, None, :]
+    assert np.array_equal(probes.vertex_forces(w, f), expected)
+    assert np.array_equal(probes.vertex_forces(w[4:5], f[4:5])[0], expected[4])
+    with pytest.raises(ValueError, match=r"vertex_forces: weights \(9, 1, 50\) and forces \(9, 2, 3\)"):
+        probes.vertex_forces(w[:, :1], rng.standard_normal((9, 2, 3)))
+
+
 @pytest.mark.parametrize("mode", ["push", "grasp"])
 def test_probe_forces_respect_the_contact_model(mode: str) -> None:
     """Push: inward normal in [0, Fmax], tangential inside the friction cone. Grasp: may pull."""

@@ -204,8 +204,26 @@ def test_override_is_validated_exactly_like_the_file(
         load_scene(path, {key: value})
     with pytest.raises(SceneError) as by_file:
         load_scene(scene_file(file_line, name="bad.toml"))
-    assert str(by_override.value) == str(by_file.value).replace("bad.toml", "scene.toml")
+    from_file = str(by_file.value).replace("bad.toml", "scene.toml")
+    assert str(by_override.value) == f"{from_file} (set by the override {key!r} = {value!r})"
     assert str(path) in str(by_override.value)
+
+
+def test_an_error_the_file_causes_does_not_blame_an_override(scene_file: Callable[..., Path]) -> None:
+    """A bad value in the file is reported as the file's, whatever unrelated override is given."""
+    path = scene_file('[material]\nks = "stiff"\n')
+    with pytest.raises(SceneError) as err:
+        load_scene(path, {"material.kd": 0.1, "goal.markers": 4})
+    assert "[material] ks = 'stiff'" in str(err.value) and "override" not in str(err.value)
+
+
+def test_a_cross_field_error_names_the_override_behind_it(refused: Callable[..., str]) -> None:
+    refused(
+        "",
+        "[goal] force_fraction_range = [0.9, 0.1]: the low end exceeds the high end",
+        "(set by the override 'goal.force_fraction_range' = [0.9, 0.1])",
+        overrides={"goal.force_fraction_range": [0.9, 0.1]},
+    )
 
 
 def test_override_into_a_value_is_refused(refused: Callable[..., str]) -> None:
