@@ -35,8 +35,8 @@ compiled code, which every process pays once. For ``subproc`` it is the workers'
 libraries, which is the real cost of that design.
 
 The physics ceiling: the batched kernel alone at B = 64 (control substeps plus the reset's settling,
-per env-step, each in its own precision); the native env cannot beat it, and the gap is the per-step
-overhead around it.
+per env-step, each in its own precision), timed once per round beside the envs; the native env cannot
+beat it, and the gap is the per-step overhead around it.
 """
 
 from __future__ import annotations
@@ -245,14 +245,16 @@ def _build(scenario: str, config: str, n: int) -> _Live:
     return _Live(config, n, runner, actions, mem, method, [])
 
 
-def measure(scenario: str, pairs: list[tuple[str, int]], quick: bool) -> list[Row]:
+def measure(scenario: str, pairs: list[tuple[str, int]], quick: bool) -> tuple[list[Row], dict[str, float]]:
     """Time whole episodes of every configuration of a scenario, interleaved; memory as the docstring says.
 
     All configurations are built first; then each round runs one episode of every configuration in
-    turn, so a drift in the shared machine's speed touches all of them alike and the ratios of their
-    best rounds compare like with like.
+    turn, and the physics ceiling once, so a drift in the shared machine's speed touches all of them
+    alike and the ratios of their best rounds compare like with like. Returns the rows and the
+    ceiling (:class:`Ceiling`).
     """
     max_steps = episode_steps(scenario)[0]
+    ceiling = Ceiling(scenario)
     live = [_build(scenario, config, n) for config, n in pairs]
     rounds = 1 if quick else ROUNDS
     for r in range(rounds):
@@ -262,6 +264,7 @@ def measure(scenario: str, pairs: list[tuple[str, int]], quick: bool) -> list[Ro
             for a in item.actions:
                 item.runner.step(a)
             item.rates.append(max_steps * item.num_envs / (time.perf_counter() - t0))
+        ceiling.time()
         log(f"  {scenario:8s} round {r + 1}/{rounds} timed")
     rows = []
     for item in live:
@@ -285,48 +288,57 @@ def measure(scenario: str, pairs: list[tuple[str, int]], quick: bool) -> list[Ro
             f" (median {statistics.median(item.rates):.0f}, {len(item.rates)} x {max_steps} steps)"
             f" {item.mem_per_env_kib:8.0f} KiB/env"
         )
-    return rows
+    return rows, ceiling.result()
 
 
-def physics_ceiling(scenario: str, n: int = 64) -> dict[str, float]:
+class Ceiling:
     """The batched kernel alone at B = n: its rates and the env-steps/s they allow with resets.
 
     Control steps run in the model's dtype; goal settling in ``[goal] settle_dtype``: each is timed on
     its own model, and one env-step costs its substeps plus ``settle_steps / max_steps`` settle steps.
+    :meth:`time` runs once per round of :func:`measure`, beside the envs; the best round counts.
     """
-    from cavity_env.envs import core
-    from cavity_env.envs.reach import load_task
-    from cavity_env.physics import State, step
 
-    task = load_task(scenario)
-    sim = task.scene.simulation
-    batch = core.new_batch(task, n)
-    core.reset(task, batch, list(range(n)), [np.random.default_rng(b) for b in range(n)])
-    force = np.random.default_rng(0).normal(0.0, 1e-3, batch.physics.x.shape)
+    def __init__(self, scenario: str, n: int = 64) -> None:
+        from cavity_env.envs import core
+        from cavity_env.envs.reach import load_task
 
-    def per_substep(model: Any, state: State) -> float:
-        def run() -> None:
-            step(model, state, force, sim.dt_s, substeps=sim.substeps, integrator=sim.integrator)
+        self.task = task = load_task(scenario)
+        self.n = n
+        batch = core.new_batch(task, n)
+        core.reset(task, batch, list(range(n)), [np.random.default_rng(b) for b in range(n)])
+        self.states = ((task.model, batch.physics), (task.settle_model, task.settle_model.state(n)))
+        self.force = np.random.default_rng(0).normal(0.0, 1e-3, batch.physics.x.shape)
+        self.best = [math.inf, math.inf]  # seconds per env-substep: control, settling
+        for model, state in self.states:  # compile or load from the cache
+            self._run(model, state)
 
-        run()
-        best = math.inf
-        for _ in range(10):
-            t0 = time.perf_counter()
-            run()
-            best = min(best, time.perf_counter() - t0)
-        return best / (n * sim.substeps)
+    def _run(self, model: Any, state: Any) -> None:
+        from cavity_env.physics import step
 
-    control = per_substep(task.model, batch.physics)
-    settle_model = task.settle_model
-    settle = per_substep(settle_model, settle_model.state(n))
-    max_steps = task.scene.episode.max_steps
-    per_env_step = control * sim.substeps + settle * task.settle_steps / max_steps
-    return {
-        "env_substeps_per_s": 1.0 / control,
-        "settle_substeps_per_s": 1.0 / settle,
-        "env_steps_per_s": 1.0 / per_env_step,
-        "settle_share": settle * task.settle_steps / max_steps / per_env_step,
-    }
+        sim = self.task.scene.simulation
+        step(model, state, self.force, sim.dt_s, substeps=sim.substeps, integrator=sim.integrator)
+
+    def time(self, repeats: int = 3) -> None:
+        """Time both kernels, best of ``repeats`` calls each, and keep the best so far."""
+        substeps = self.task.scene.simulation.substeps
+        for k, (model, state) in enumerate(self.states):
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                self._run(model, state)
+                self.best[k] = min(self.best[k], (time.perf_counter() - t0) / (self.n * substeps))
+
+    def result(self) -> dict[str, float]:
+        """Rates from the best timings: env-substeps/s of each kernel, env-steps/s, settling's share."""
+        control, settle = self.best
+        sim, max_steps = self.task.scene.simulation, self.task.scene.episode.max_steps
+        per_env_step = control * sim.substeps + settle * self.task.settle_steps / max_steps
+        return {
+            "env_substeps_per_s": 1.0 / control,
+            "settle_substeps_per_s": 1.0 / settle,
+            "env_steps_per_s": 1.0 / per_env_step,
+            "settle_share": settle * self.task.settle_steps / max_steps / per_env_step,
+        }
 
 
 PROFILE_GROUPS: tuple[tuple[str, tuple[tuple[str, str, str | None], ...]], ...] = (
@@ -611,9 +623,9 @@ def main(argv: list[str] | None = None) -> int:
     ceilings: dict[str, dict[str, float]] = {}
     for scenario in args.scenarios:
         log(f"{scenario}:")
-        ceilings[scenario] = physics_ceiling(scenario)
+        measured, ceilings[scenario] = measure(scenario, plan(args.quick), args.quick)
+        rows += measured
         log(f"  physics ceiling {ceilings[scenario]['env_steps_per_s']:,.0f} env-steps/s at B = 64")
-        rows += measure(scenario, plan(args.quick), args.quick)
     log("profiling the native env at B = 64")
     profile = profile_native(args.scenarios[0])
     load_end = os.getloadavg()
@@ -630,7 +642,8 @@ def main(argv: list[str] | None = None) -> int:
         f" (a load above {cores} means other jobs shared these cores: absolute rates are low, ratios hold).",
         "",
         "Method: see the docstring of `benchmarks/bench_envs.py` (random actions, whole episodes with their"
-        f" resets; {ROUNDS} rounds, each timing one episode of every configuration in turn, best round"
+        f" resets; {1 if args.quick else ROUNDS} round(s), each timing one episode of every configuration in"
+        " turn, best round"
         " reported; memory by tracemalloc for in-process configs, worker peak RSS for SubprocVecEnv).",
     ]
     tail = why(rows, ceilings, profile)
