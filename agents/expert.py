@@ -64,8 +64,8 @@ def decode_sites(task: Task, observation: Any) -> IntArray:
     """
     layout = T.observation_layout(task)
     site_pos = np.asarray(observation, dtype=np.float64)[layout["probe_site"]].reshape(-1, 3)
-    rest = task.model.rest_positions.astype(np.float64)
-    scaled = (rest[task.candidates] - rest.mean(axis=0)) / task.model.bounding_radius
+    rest = task.geometry.rest_positions
+    scaled = (rest[task.candidates] - rest.mean(axis=0)) / task.geometry.bounding_radius
     dist = np.linalg.norm(scaled[None, :, :] - site_pos[:, None, :], axis=2)
     return task.candidates[np.argmin(dist, axis=1)].astype(np.int64)
 
@@ -94,7 +94,7 @@ class Expert:
         s = sites[None, :]
         return (
             probes.contact_frames(self.task.normals, s),
-            probes.patch_weights(self.task.model, s, self.task.scene.probes.patch_radius_m),
+            probes.patch_weights(self.task.geometry, s, self.task.scene.probes.patch_radius_m),
         )
 
     def settled_response(self, forces: FloatArray, weights: FloatArray) -> FloatArray:
@@ -103,7 +103,9 @@ class Expert:
         w = np.broadcast_to(weights, (forces.shape[0], *weights.shape[1:]))
         f_ext = probes.vertex_forces(w, forces)
         scene = task.scene
-        settled = goals.settle(task.model, scene.simulation, f_ext, task.settle_steps, scene.source)
+        settled = goals.settle(
+            task.geometry, scene.simulation, f_ext, task.settle_steps, scene.source, task.model
+        )
         return T.achieved_goal(task, settled)
 
     def sensitivity(self, frames: FloatArray, weights: FloatArray) -> FloatArray:

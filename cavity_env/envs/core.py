@@ -93,7 +93,7 @@ def new_batch(task: Task, size: int) -> Batch:
         physics=task.model.state(size),
         sites=sites,
         frames=probes.contact_frames(task.normals, sites),
-        weights=probes.patch_weights(task.model, sites, task.scene.probes.patch_radius_m),
+        weights=probes.patch_weights(task.geometry, sites, task.scene.probes.patch_radius_m),
         forces=np.zeros((size, k, 3)),
         goal_action=np.zeros((size, task.action_dim)),
         desired=np.zeros((size, task.goal_dim), dtype=np.float32),
@@ -191,13 +191,13 @@ def reset(
             for key in RESET_INFO_KEYS
         }
     scene, model = task.scene, task.model
-    rest = model.rest_positions.astype(np.float64)
+    rest = task.geometry.rest_positions
     sites = np.stack([probes.sample_sites(r, task.candidates, rest, scene.probes) for r in rngs])
     goal_action = np.stack(
         [goals.sample_goal_action(r, scene.goal, scene.probes, task.components) for r in rngs]
     )
     frames = probes.contact_frames(task.normals, sites)
-    weights = probes.patch_weights(model, sites, scene.probes.patch_radius_m)
+    weights = probes.patch_weights(task.geometry, sites, scene.probes.patch_radius_m)
     goal_forces = probes.action_to_forces(scene.probes, frames, goal_action)
     f_ext = probes.vertex_forces(weights, goal_forces)
     settled = goals.settle(task.settle_model, scene.simulation, f_ext, task.settle_steps, scene.source, model)

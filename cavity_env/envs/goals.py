@@ -79,9 +79,14 @@ def settle_steps(goal: GoalSpec, sim: SimulationSpec) -> int:
     return max(1, math.ceil(goal.settle_time_s / sim.dt_s - 1e-9))
 
 
-def settle_model(model: Model, goal: GoalSpec) -> Model:
-    """The model that settles goals: ``model`` itself, or its copy in ``[goal] settle_dtype``."""
-    return model if model.dtype == goal.settle_dtype else replace(model, dtype=goal.settle_dtype)
+def settle_model(model: Model, geometry: Model, goal: GoalSpec) -> Model:
+    """The model that settles goals, in ``[goal] settle_dtype``: the physics ``model`` or its float64
+    ``geometry`` twin where one has that dtype, else a copy of the twin in it (so goals do not depend
+    on the physics' dtype)."""
+    for candidate in (model, geometry):
+        if candidate.dtype == goal.settle_dtype:
+            return candidate
+    return replace(geometry, dtype=goal.settle_dtype)
 
 
 def settle(

@@ -17,7 +17,7 @@ Scaling (all observations order 1, float32):
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from cavity_env.envs import goals, probes
 from cavity_env.physics.model import FloatArray, IntArray, Model
-from cavity_env.scene import BuiltScene, Scene
+from cavity_env.scene import BuiltScene, Scene, build_model
 from cavity_env.scene.spec import RewardSpec
 
 OBS_LIMIT = 1.0e6
@@ -57,21 +57,31 @@ class Task:
     """Physics steps that settle a goal."""
     settle_model: Model
     """The model that settles goals: the physics model in ``[goal] settle_dtype``."""
+    geometry: Model
+    """The physics model's float64 twin, built from the mesh's own positions and masses. The task's
+    geometry comes from it (markers, probe candidates and sites, normals, patch weights, observed site
+    positions, the length scale), so ``[simulation] dtype`` changes the precision of the physics and
+    not which episodes a seed draws."""
 
     @classmethod
     def from_built(cls, built: BuiltScene) -> Task:
         """Derive the task constants of a built scene (refusing sizes the schema cannot check)."""
         scene, model = built.scene, built.model
-        probes.check_patch_radius(model, scene.probes, scene.source)
-        scale = scene.goal.displacement_scale_m or 0.1 * model.bounding_radius
+        geometry = model
+        if model.dtype != "float64":
+            wide = replace(scene, simulation=replace(scene.simulation, dtype="float64"))
+            geometry = build_model(wide, built.mesh)
+        probes.check_patch_radius(geometry, scene.probes, scene.source)
+        scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
         return cls(
             built=built,
-            markers=goals.marker_vertices(model, scene.goal, scene.source),
-            candidates=probes.site_candidates(model, scene.probes, scene.source),
-            normals=probes.rest_normals(model),
+            markers=goals.marker_vertices(geometry, scene.goal, scene.source),
+            candidates=probes.site_candidates(geometry, scene.probes, scene.source),
+            normals=probes.rest_normals(geometry),
             length_scale_m=float(scale),
             settle_steps=goals.settle_steps(scene.goal, scene.simulation),
-            settle_model=goals.settle_model(model, scene.goal),
+            settle_model=goals.settle_model(model, geometry, scene.goal),
+            geometry=geometry,
         )
 
     @property
@@ -161,9 +171,9 @@ def observation(task: Task, x: FloatArray, v: FloatArray, sites: IntArray, force
     ``x``, ``v``: positions and velocities (B, N, 3); ``sites`` (B, K); ``forces`` (B, K, 3), N.
     """
     b = x.shape[0]
-    model = task.model
-    rest = model.rest_positions.astype(np.float64)
-    site_pos = (rest[sites] - rest.mean(axis=0)) / model.bounding_radius
+    geometry = task.geometry
+    rest = geometry.rest_positions
+    site_pos = (rest[sites] - rest.mean(axis=0)) / geometry.bounding_radius
     parts = [
         achieved_goal(task, x),
         v[:, task.markers].reshape(b, -1) * task.velocity_scale,

@@ -38,3 +38,21 @@ def test_float32_settling_gives_the_float64_goals(scenario: str) -> None:
 def test_settle_dtype_is_validated() -> None:
     with pytest.raises(SceneError, match=r"\[goal\] settle_dtype.*float16.*float32.*float64"):
         make(**{"goal.settle_dtype": "float16"})
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_physics_dtype_changes_precision_not_episodes(scenario: str) -> None:
+    """A float32 scene draws the float64 scene's episodes: same markers, sites, goal actions and goals."""
+    wide, narrow = make(scenario), make(scenario, **{"simulation.dtype": "float32"})
+    assert narrow.task.model.dtype == "float32" and narrow.task.geometry.dtype == "float64"
+    np.testing.assert_array_equal(wide.task.markers, narrow.task.markers)
+    np.testing.assert_array_equal(wide.task.candidates, narrow.task.candidates)
+    for seed in (0, 1, 2):
+        obs_wide, _ = wide.reset(seed=seed)
+        obs_narrow, _ = narrow.reset(seed=seed)
+        np.testing.assert_array_equal(wide.batch.sites, narrow.batch.sites)
+        np.testing.assert_array_equal(wide.batch.goal_action, narrow.batch.goal_action)
+        np.testing.assert_array_equal(wide.batch.weights, narrow.batch.weights)
+        # the same float32 settling of the same forces; only the last bit of a displacement may differ
+        np.testing.assert_allclose(obs_narrow["desired_goal"], obs_wide["desired_goal"], rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(obs_wide["observation"], obs_narrow["observation"])  # at rest
