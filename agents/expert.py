@@ -64,8 +64,7 @@ def decode_sites(task: Task, observation: Any) -> IntArray:
     """
     layout = T.observation_layout(task)
     site_pos = np.asarray(observation, dtype=np.float64)[layout["probe_site"]].reshape(-1, 3)
-    rest = task.geometry.rest_positions
-    scaled = (rest[task.candidates] - rest.mean(axis=0)) / task.geometry.bounding_radius
+    scaled = task.site_positions[task.candidates]
     dist = np.linalg.norm(scaled[None, :, :] - site_pos[:, None, :], axis=2)
     return task.candidates[np.argmin(dist, axis=1)].astype(np.int64)
 

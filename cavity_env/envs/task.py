@@ -57,6 +57,9 @@ class Task:
     """Physics steps that settle a goal."""
     settle_model: Model
     """The model that settles goals: the physics model in ``[goal] settle_dtype``."""
+    site_positions: FloatArray
+    """Every vertex's rest position relative to the rest centroid over the bounding radius, (N, 3),
+    float64: what the observation reports for a probe site (from :attr:`geometry`)."""
     geometry: Model
     """The physics model's float64 twin, built from the mesh's own positions and masses. The task's
     geometry comes from it (markers, probe candidates and sites, normals, patch weights, observed site
@@ -72,6 +75,7 @@ class Task:
             wide = replace(scene, simulation=replace(scene.simulation, dtype="float64"))
             geometry = build_model(wide, built.mesh)
         probes.check_patch_radius(geometry, scene.probes, scene.source)
+        centroid = geometry.rest_positions.mean(axis=0)
         scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
         return cls(
             built=built,
@@ -81,6 +85,7 @@ class Task:
             length_scale_m=float(scale),
             settle_steps=goals.settle_steps(scene.goal, scene.simulation),
             settle_model=goals.settle_model(model, geometry, scene.goal),
+            site_positions=(geometry.rest_positions - centroid) / geometry.bounding_radius,
             geometry=geometry,
         )
 
@@ -171,9 +176,7 @@ def observation(task: Task, x: FloatArray, v: FloatArray, sites: IntArray, force
     ``x``, ``v``: positions and velocities (B, N, 3); ``sites`` (B, K); ``forces`` (B, K, 3), N.
     """
     b = x.shape[0]
-    geometry = task.geometry
-    rest = geometry.rest_positions
-    site_pos = (rest[sites] - rest.mean(axis=0)) / geometry.bounding_radius
+    site_pos = task.site_positions[sites]
     parts = [
         achieved_goal(task, x),
         v[:, task.markers].reshape(b, -1) * task.velocity_scale,

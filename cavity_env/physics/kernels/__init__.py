@@ -37,6 +37,7 @@ times the data per pass. float32 halves the bytes and doubles the vector width.
 from __future__ import annotations
 
 import weakref
+from functools import cached_property
 from typing import Any
 
 import numba as nb
@@ -101,7 +102,7 @@ class _Prepared:
         self.inv_mass3 = np.ascontiguousarray(np.repeat(model.inv_mass[:, None], 3, axis=1), dtype=dt)
         self.no_force = np.zeros((1, 1, 3), dtype=dt)
         self.dtype = dt
-        # The summary's float64 copies; its rest volume is its own sum at rest, so a ratio is 1 there.
+        # The summary's float64 copies.
         self.summary_args = (
             self.topo[0],
             self.topo[1],
@@ -109,13 +110,20 @@ class _Prepared:
             self.topo[3],
             np.ascontiguousarray(model.rest_positions, dtype=np.float64),
         )
-        rest_x = np.ascontiguousarray(model.rest_positions[None], dtype=dt)
-        at_rest = np.empty((1, 5))
-        _summary.summary_serial(rest_x, np.zeros_like(rest_x), *self.summary_args, at_rest)
-        self.rest_volume6 = float(at_rest[0, _summary.VOLUME6])
         self._lane_data: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._scratch: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         self._steps: tuple[float, FloatArray] = (float("nan"), np.zeros(4, dtype=dt))
+
+    @cached_property
+    def rest_volume6(self) -> float:
+        """Six times the rest volume as the summary sums it, so a volume ratio is exactly 1 at rest.
+
+        On first use, not at construction: a model only ever advanced never compiles the summary.
+        """
+        rest_x = np.ascontiguousarray(self.rest[None])
+        at_rest = np.empty((1, 5))
+        _summary.summary_serial(rest_x, np.zeros_like(rest_x), *self.summary_args, at_rest)
+        return float(at_rest[0, _summary.VOLUME6])
 
     def model_tuple(self, lanes: int, has_f: bool) -> tuple[Any, ...]:
         """The kernel's model tuple (see ``_core``) for ``lanes`` lanes."""
