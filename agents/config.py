@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from cavity_env.scene import DEFAULT_SCENARIO, scenario_dir
+from cavity_env.scene import DEFAULT_SCENARIO, scenario_dir, shipped_dir
 
 VEC_ENVS = ("native", "dummy", "subproc")
 POLICIES = ("MultiInputPolicy", "MlpPolicy")
@@ -259,9 +259,26 @@ def parse_sets(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
-def hyperparameter_file(scenario: str) -> Path:
-    """``scenarios/agents/<scenario name>.toml`` (it may not exist: then the defaults hold)."""
-    return scenario_dir() / "agents" / f"{Path(scenario).stem}.toml"
+def hyperparameter_file(scenario: str) -> Path | None:
+    """The scene's ``agents/<scene name>.toml`` in the scenario folder, or ``None`` where it has none.
+
+    A scene of your own (a path, or a name in ``$CAVITY_ENV_SCENARIOS``) may have none: then the
+    defaults hold. A shipped scene always has one, inside the package (``cavity_env.scenarios``), so
+    a missing file there is a broken install and raises :class:`ConfigError` rather than train with
+    untuned defaults.
+    """
+    name = Path(scenario).stem
+    path = scenario_dir() / "agents" / f"{name}.toml"
+    if path.is_file():
+        return path
+    shipped = shipped_dir() / "agents" / f"{name}.toml"
+    if Path(scenario).name == scenario and (shipped_dir() / f"{name}.toml").is_file():
+        if shipped.is_file():
+            return shipped
+        raise ConfigError(
+            f"{shipped}: the shipped scene {name!r} has no hyper-parameter file (broken install)"
+        )
+    return None
 
 
 def read_hyperparameters(path: Path) -> dict[str, Any]:
@@ -308,7 +325,7 @@ def load_config(
     else:
         config = TrainConfig(scenario=scenario or DEFAULT_SCENARIO)
         path = hyperparameter_file(config.scenario)
-        if path.exists():
+        if path is not None:
             config = apply(config, read_hyperparameters(path), str(path))
     return apply(config, overrides, "command line")
 

@@ -8,6 +8,7 @@ from cavity_env.scene.load import (
     parse_scene,
     resolve_scenario,
     scenario_dir,
+    shipped_dir,
 )
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import (
@@ -46,4 +47,5 @@ __all__ = [
     "pinned_vertices",
     "resolve_scenario",
     "scenario_dir",
+    "shipped_dir",
 ]

@@ -1,12 +1,19 @@
 """Find and load scene files (strict TOML) into frozen :class:`~cavity_env.scene.spec.Scene` objects.
 
-Scenes are looked up by name in the scenario folder (``$CAVITY_ENV_SCENARIOS`` or the repository's
-``scenarios/``) or taken from a path. Dotted overrides (``{"material.ks": 100.0}``) are applied to the
-raw table before validation, so they are checked exactly like the file.
+Scenes are looked up by name in the scenario folder or taken from a path. The folder is
+``$CAVITY_ENV_SCENARIOS`` when set, else the scenes shipped inside the package: the repository's
+top-level ``scenarios/`` is mapped at build time into the data package ``cavity_env.scenarios``
+(``pyproject.toml``), found through the import system like any installed package data. An editable
+install or a bare checkout has no such package on disk (setuptools' editable finder does not map
+folders without code), so there the same files are read from the checkout's ``scenarios/``.
+
+Dotted overrides (``{"material.ks": 100.0}``) are applied to the raw table before validation, so they
+are checked exactly like the file.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import os
 import re
@@ -25,10 +32,24 @@ DEFAULT_SCENARIO = "sphere"
 SCENARIO_DIR_ENV = "CAVITY_ENV_SCENARIOS"
 
 
+SHIPPED_PACKAGE = "cavity_env.scenarios"
+"""The data package that holds the shipped scenes (and ``agents/`` hyper-parameters) in a wheel."""
+
+
+def shipped_dir() -> Path:
+    """The folder of the shipped scenes: the installed data package, else the checkout's ``scenarios/``."""
+    # The folder has no __init__.py (numbers only), so it imports as a namespace package, whose
+    # importlib.resources view (a MultiplexedPath) has no public path; its spec names the folder.
+    spec = importlib.util.find_spec(SHIPPED_PACKAGE)
+    if spec is None or not spec.submodule_search_locations:
+        return Path(__file__).resolve().parents[2] / "scenarios"
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
 def scenario_dir() -> Path:
-    """The folder searched for scene names."""
+    """The folder searched for scene names: ``$CAVITY_ENV_SCENARIOS``, else :func:`shipped_dir`."""
     env = os.environ.get(SCENARIO_DIR_ENV)
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "scenarios"
+    return Path(env) if env else shipped_dir()
 
 
 def list_scenarios() -> list[str]:

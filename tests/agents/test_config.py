@@ -57,7 +57,7 @@ def test_frozen_and_cpu() -> None:
 def test_every_scene_has_a_valid_hyperparameter_file(name: str) -> None:
     """Each shipped scene has its file; it loads, and its values reach the config."""
     path = hyperparameter_file(name)
-    assert path.exists(), path
+    assert path is not None and path.is_file(), path
     values = read_hyperparameters(path)
     config = load_config(name)
     assert config.scenario == name
