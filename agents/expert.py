@@ -35,6 +35,7 @@ from scipy.optimize import least_squares, lsq_linear
 from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
 from cavity_env.envs.task import Task
+from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import FloatArray, IntArray
 
 PROBE_AXES = 3
@@ -92,15 +93,15 @@ class Expert:
         """Contact frames (1, K, 3, 3) and patch weights (1, K, N) of the sites."""
         s = sites[None, :]
         return (
-            probes.contact_frames(self.task.normals, s),
-            probes.patch_weights(self.task.geometry, s, self.task.scene.probes.patch_radius_m),
+            physics_probes.contact_frames(self.task.normals, s),
+            physics_probes.patch_weights(self.task.geometry, s, self.task.scene.probes.patch_radius_m),
         )
 
     def settled_response(self, forces: FloatArray, weights: FloatArray) -> FloatArray:
         """Scaled marker displacements (B, 3 M) after holding probe forces (B, K, 3) N from rest."""
         task = self.task
         w = np.broadcast_to(weights, (forces.shape[0], *weights.shape[1:]))
-        f_ext = probes.vertex_forces(w, forces)
+        f_ext = physics_probes.vertex_forces(w, forces)
         scene = task.scene
         settled = goals.settle(
             task.geometry, scene.simulation, f_ext, task.settle_steps, scene.source, task.model

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -88,9 +89,14 @@ USER_SCRIPT = textwrap.dedent(
 @pytest.mark.slow
 def test_wheel_installs_and_makes_every_rl_scene_outside_the_checkout(tmp_path: Path) -> None:
     """Build the wheel, install it without extras into a fresh venv, make every RL scene elsewhere."""
+    # Built from a copy: setuptools builds in the source tree and its build/ folder keeps stale modules.
+    source = tmp_path / "source"
+    shutil.copytree(
+        ROOT, source, ignore=shutil.ignore_patterns(".venv", ".git", "build", "*.egg-info", "runs", "out")
+    )
     wheels = tmp_path / "wheels"
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(source)],
         check=True,
         capture_output=True,
     )

@@ -28,6 +28,7 @@ from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
 from cavity_env.envs.task import BoolArray, Task
 from cavity_env.physics import StateSummary, state_summary, step
+from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import FloatArray, IntArray, State
 
 INFO_KEYS = (
@@ -92,8 +93,8 @@ def new_batch(task: Task, size: int) -> Batch:
     batch = Batch(
         physics=task.model.state(size),
         sites=sites,
-        frames=probes.contact_frames(task.normals, sites),
-        weights=probes.patch_weights(task.geometry, sites, task.scene.probes.patch_radius_m),
+        frames=physics_probes.contact_frames(task.normals, sites),
+        weights=physics_probes.patch_weights(task.geometry, sites, task.scene.probes.patch_radius_m),
         forces=np.zeros((size, k, 3)),
         goal_action=np.zeros((size, task.action_dim)),
         desired=np.zeros((size, task.goal_dim), dtype=np.float32),
@@ -196,10 +197,10 @@ def reset(
     goal_action = np.stack(
         [goals.sample_goal_action(r, scene.goal, scene.probes, task.components) for r in rngs]
     )
-    frames = probes.contact_frames(task.normals, sites)
-    weights = probes.patch_weights(task.geometry, sites, scene.probes.patch_radius_m)
+    frames = physics_probes.contact_frames(task.normals, sites)
+    weights = physics_probes.patch_weights(task.geometry, sites, scene.probes.patch_radius_m)
     goal_forces = probes.action_to_forces(scene.probes, frames, goal_action)
-    f_ext = probes.vertex_forces(weights, goal_forces)
+    f_ext = physics_probes.vertex_forces(weights, goal_forces)
     settled = goals.settle(task.settle_model, scene.simulation, f_ext, task.settle_steps, scene.source, model)
     desired = T.achieved_goal(task, settled).astype(np.float32)
     if not T.in_bounds(desired).all():
@@ -244,7 +245,7 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
     """
     scene, model, sim = task.scene, task.model, task.scene.simulation
     forces = probes.action_to_forces(scene.probes, batch.frames, action)
-    f_ext = probes.vertex_forces(batch.weights, forces)
+    f_ext = physics_probes.vertex_forces(batch.weights, forces)
     with np.errstate(all="ignore"):  # a diverging state overflows on purpose; the guard decides
         new = step(
             model,

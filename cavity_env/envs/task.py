@@ -25,6 +25,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from cavity_env.envs import goals, probes
+from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import FloatArray, IntArray, Model
 from cavity_env.scene import BuiltScene, Scene, build_model
 from cavity_env.scene.spec import RewardSpec
@@ -81,7 +82,7 @@ class Task:
             built=built,
             markers=goals.marker_vertices(geometry, scene.goal, scene.source),
             candidates=probes.site_candidates(geometry, scene.probes, scene.source),
-            normals=probes.rest_normals(geometry),
+            normals=physics_probes.rest_normals(geometry),
             length_scale_m=float(scale),
             settle_steps=goals.settle_steps(scene.goal, scene.simulation),
             settle_model=goals.settle_model(model, geometry, scene.goal),

@@ -7,6 +7,7 @@ import pytest
 
 from cavity_env.envs import probes
 from cavity_env.envs.goals import marker_vertices
+from cavity_env.physics import probes as physics_probes
 from cavity_env.scene import SceneError
 
 from .conftest import SCENARIOS, make
@@ -75,7 +76,7 @@ def test_patch_forces_sum_to_the_commanded_force(scenario: str) -> None:
     rng = np.random.default_rng(0)
     action = rng.uniform(-1, 1, (1, task.action_dim))
     forces = probes.action_to_forces(task.scene.probes, batch.frames, action)
-    per_vertex = probes.vertex_forces(batch.weights, forces)
+    per_vertex = physics_probes.vertex_forces(batch.weights, forces)
     assert np.allclose(per_vertex.sum(axis=1), forces.sum(axis=1), rtol=0, atol=1e-12)
 
 
@@ -87,10 +88,10 @@ def test_vertex_forces_are_the_probe_by_probe_sum_whatever_the_batch(probes_k: i
     expected = w[:, 0, :, None] * f[:, 0, None, :]
     for k in range(1, probes_k):
         expected = expected + w[:, k, :, None] * f[:, k, None, :]
-    assert np.array_equal(probes.vertex_forces(w, f), expected)
-    assert np.array_equal(probes.vertex_forces(w[4:5], f[4:5])[0], expected[4])
+    assert np.array_equal(physics_probes.vertex_forces(w, f), expected)
+    assert np.array_equal(physics_probes.vertex_forces(w[4:5], f[4:5])[0], expected[4])
     with pytest.raises(ValueError, match=r"vertex_forces: weights \(9, 1, 50\) and forces \(9, 2, 3\)"):
-        probes.vertex_forces(w[:, :1], rng.standard_normal((9, 2, 3)))
+        physics_probes.vertex_forces(w[:, :1], rng.standard_normal((9, 2, 3)))
 
 
 @pytest.mark.parametrize("mode", ["push", "grasp"])

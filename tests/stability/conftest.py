@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cavity_env.physics import Model, State, step, unstable_mask
+from cavity_env.physics import Model, State, probes, step, unstable_mask
 from cavity_env.physics.adaptive import StepLimitError
 from cavity_env.physics.implicit import SolverError
 from cavity_env.physics.integrators import INTEGRATORS, make_integrator
@@ -44,28 +44,28 @@ def built_sphere(overrides: Mapping[str, Any] | None = None) -> BuiltScene:
 
 
 def probe_forces(model: Model, rng: np.random.Generator, magnitude_n: float, periods: int) -> FloatArray:
-    """Probe-like external forces (periods, N, 3), N: two random smooth patches, one set per period.
+    """Probe-like external forces (periods, N, 3), N: two random probes, one set of actions per period.
 
-    Each period's total force per probe is uniform in [0, magnitude_n], pushing inward with a
-    tangential part inside a friction cone of 0.5, spread by the env's Wendland kernel over free
-    vertices within three mean edge lengths of the site.
+    The env's own force model (:mod:`cavity_env.physics.probes`): each period two free sites, a push
+    of up to ``magnitude_n`` with a tangential part inside a friction cone of 0.5, spread by the
+    Wendland patch over three mean edge lengths.
     """
-    rest = model.rest_positions.astype(np.float64)
-    centre = rest.mean(axis=0)
-    normal = (rest - centre) / np.linalg.norm(rest - centre, axis=1, keepdims=True)
+    normals = probes.rest_normals(model)
     radius = 3.0 * float(np.mean(model.rest_length))
     free = np.flatnonzero(~model.pinned)
     out = np.zeros((periods, model.n_vertices, 3))
     for p in range(periods):
-        for site in rng.choice(free, size=2, replace=False):
-            d = np.linalg.norm(rest - rest[site], axis=1) / radius
-            w = np.clip(1.0 - d, 0.0, None) ** 4 * (4.0 * d + 1.0) * ~model.pinned
-            w /= w.sum()
-            tangent = rng.normal(size=3)
-            tangent -= tangent @ normal[site] * normal[site]
-            tangent *= 0.5 / max(np.linalg.norm(tangent), 1e-12)
-            push = rng.uniform(0.0, magnitude_n) * (-normal[site] + rng.uniform() * tangent)
-            out[p] += w[:, None] * push
+        sites = rng.choice(free, size=2, replace=False)[None]
+        frames = probes.contact_frames(normals, sites)
+        action = np.zeros((1, 2, 3))
+        for k in range(2):
+            tangent = frames[0, k, 1:] @ rng.normal(size=3)  # a random sliding direction (t1, t2)
+            action[0, k, 0] = rng.uniform(0.0, magnitude_n) / magnitude_n
+            action[0, k, 1:] = rng.uniform() * tangent / max(float(np.linalg.norm(tangent)), 1e-12)
+        forces = probes.action_to_forces(
+            frames, action.reshape(1, -1), mode="push", max_force_n=magnitude_n, friction_coefficient=0.5
+        )
+        out[p] = probes.vertex_forces(probes.patch_weights(model, sites, radius), forces)[0]
     return out
 
 
