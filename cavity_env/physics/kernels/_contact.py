@@ -1,0 +1,550 @@
+"""The compiled contact queries: per-environment loops, a batched wrapper and a Python front end.
+
+The same arithmetic as the NumPy reference :mod:`cavity_env.physics.contact` (conventions, the
+feature-ownership rule and the degenerate cases are documented there), written as scalar loops over one
+environment's ``(N, 3)`` rows so that other compiled code - the fused RK4 kernel's force evaluation - can
+call :func:`tool_contact_env` and :func:`plane_contact_env` directly. Vectors are tuples of three floats
+(registers, no allocation). Everything is computed in float64 whatever the storage dtype; the per-env
+functions *add* vertex forces into the caller's buffer.
+
+One pass per tool: faces (bounding-sphere broad phase, then line-contact pieces), edges (pieces and point
+contacts), faces again (point contacts, unless on the seam of an edge piece), vertices, then the pieces
+with their shares. The broad phase is conservative (a feature outside it cannot be within the radius),
+so the result is the reference's, summed in another order.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from cavity_env.physics.contact import (
+    DEGENERATE_TOL,
+    PARALLEL_TOL,
+    ContactTopology,
+    Planes,
+    ToolContact,
+    Tools,
+)
+from cavity_env.physics.model import FloatArray
+
+OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+"""No ``fastmath``: contraction into FMA would change the sign tests that decide feature ownership."""
+
+PARALLEL_TOL2 = PARALLEL_TOL**2
+# Columns of the per-face frame scratch (F, 19): unit normal, in-plane edge normals w of the 3 slots,
+# |w|^2, bounding-sphere centre and radius.
+NRM, W, WSQ, CEN, RAD = 0, 3, 12, 15, 18
+N_FRAME = 19
+# Per-face flags for the current tool.
+NEAR, PIECE, POINT = 1, 2, 4
+# Topology tuple (see pack_topology).
+FACES, SLOT_LO, SLOT_HI, FACE_EDGES, EDGES, EDGE_FACES, EDGE_SLOTS, VE_PTR, VE, VNBR, VF_PTR, VF = range(12)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _row(a, i):  # type: ignore[no-untyped-def]
+    """Row i of an (N, 3) array as a float64 tuple."""
+    return (np.float64(a[i, 0]), np.float64(a[i, 1]), np.float64(a[i, 2]))
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _sub(a, b):  # type: ignore[no-untyped-def]
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _add(a, b):  # type: ignore[no-untyped-def]
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _scale(s, a):  # type: ignore[no-untyped-def]
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _dot(a, b):  # type: ignore[no-untyped-def]
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _cross(a, b):  # type: ignore[no-untyped-def]
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _unit(a):  # type: ignore[no-untyped-def]
+    """a / |a|, and 0 where |a| == 0 (the reference's _unit)."""
+    length = np.sqrt(_dot(a, a))
+    inv = 1.0 / length if length != 0.0 else 0.0
+    return _scale(inv, a)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _frame_w(frame, f, k):  # type: ignore[no-untyped-def]
+    c = W + 3 * k
+    return (frame[f, c], frame[f, c + 1], frame[f, c + 2])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _frame_n(frame, f):  # type: ignore[no-untyped-def]
+    return (frame[f, NRM], frame[f, NRM + 1], frame[f, NRM + 2])
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _sign_side(pf, p0, s, n):  # type: ignore[no-untyped-def]
+    """+-1: the side of n the shaft's far end lies on, else the tip's, else +1."""
+    far = _dot(_sub(pf, s), n)
+    if far != 0.0:
+        return 1.0 if far > 0.0 else -1.0
+    tip = _dot(_sub(p0, s), n)
+    if tip != 0.0:
+        return 1.0 if tip > 0.0 else -1.0
+    return 1.0
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def face_frames(x, topo, frame):  # type: ignore[no-untyped-def]
+    """Unit normal, in-plane edge normals, |w|^2 and bounding sphere of every face into ``frame`` (F, 19)."""
+    faces, slot_lo, slot_hi = topo[FACES], topo[SLOT_LO], topo[SLOT_HI]
+    for f in range(faces.shape[0]):
+        x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
+        n = _unit(_cross(_sub(x1, x0), _sub(x2, x0)))
+        frame[f, NRM], frame[f, NRM + 1], frame[f, NRM + 2] = n[0], n[1], n[2]
+        for k in range(3):
+            xl = _row(x, slot_lo[f, k])
+            d = _sub(_row(x, faces[f, k]), xl)
+            e = _sub(_row(x, slot_hi[f, k]), xl)
+            ee = _dot(e, e)
+            t = _dot(d, e) / ee if ee != 0.0 else 0.0
+            w = _sub(d, _scale(t, e))
+            c = W + 3 * k
+            frame[f, c], frame[f, c + 1], frame[f, c + 2] = w[0], w[1], w[2]
+            frame[f, WSQ + k] = _dot(w, w)
+        cen = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
+        r2 = max(_dot(_sub(x0, cen), _sub(x0, cen)), _dot(_sub(x1, cen), _sub(x1, cen)))
+        r2 = max(r2, _dot(_sub(x2, cen), _sub(x2, cen)))
+        frame[f, CEN], frame[f, CEN + 1], frame[f, CEN + 2] = cen[0], cen[1], cen[2]
+        frame[f, RAD] = np.sqrt(r2)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def hunt_crossley(law, delta, rate):  # type: ignore[no-untyped-def]
+    """Normal force ``max(0, k delta^e (1 + c delta_dot))``, N (Hunt & Crossley 1975)."""
+    d = max(delta, 0.0)
+    f = law[0] * d ** law[1] * (1.0 + law[2] * rate)
+    return max(f, 0.0)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _face_at(x, topo, frame, f, p0, a, c0, c1, sigma):  # type: ignore[no-untyped-def]
+    """Side values, barycentric weights, surface point and plane distance of q = p0 + sigma a over face f."""
+    faces, slot_lo = topo[FACES], topo[SLOT_LO]
+    q = _add(p0, _scale(sigma, a))
+    s0 = _dot(_sub(q, _row(x, slot_lo[f, 0])), _frame_w(frame, f, 0))
+    s1 = _dot(_sub(q, _row(x, slot_lo[f, 1])), _frame_w(frame, f, 1))
+    s2 = _dot(_sub(q, _row(x, slot_lo[f, 2])), _frame_w(frame, f, 2))
+    wq0, wq1, wq2 = frame[f, WSQ], frame[f, WSQ + 1], frame[f, WSQ + 2]
+    b0 = max(s0, 0.0) / wq0 if wq0 != 0.0 else 0.0
+    b1 = max(s1, 0.0) / wq1 if wq1 != 0.0 else 0.0
+    b2 = max(s2, 0.0) / wq2 if wq2 != 0.0 else 0.0
+    tot = b0 + b1 + b2
+    inv = 1.0 / tot if tot != 0.0 else 0.0
+    l0, l1, l2 = b0 * inv, b1 * inv, b2 * inv
+    point = _add(
+        _add(_scale(l0, _row(x, faces[f, 0])), _scale(l1, _row(x, faces[f, 1]))),
+        _scale(l2, _row(x, faces[f, 2])),
+    )
+    inside = s0 > 0.0 and s1 > 0.0 and s2 > 0.0
+    return inside, (l0, l1, l2), point, abs(c0 + sigma * c1)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _edge_at(x, topo, frame, e, p0, a, pf, r, sigma):  # type: ignore[no-untyped-def]
+    """Wedge test, weights (i, j), surface point, normal and distance of q = p0 + sigma a against edge e."""
+    edges, edge_faces, edge_slots = topo[EDGES], topo[EDGE_FACES], topo[EDGE_SLOTS]
+    i, j = edges[e, 0], edges[e, 1]
+    fa, fb = edge_faces[e, 0], edge_faces[e, 1]
+    xi, xj = _row(x, i), _row(x, j)
+    q = _add(p0, _scale(sigma, a))
+    ai = _dot(_sub(q, xi), _sub(xj, xi))
+    aj = _dot(_sub(q, xj), _sub(xi, xj))
+    wedge = ai > 0.0 and aj > 0.0 and _dot(_sub(q, xi), _frame_w(frame, fa, edge_slots[e, 0])) <= 0.0
+    if wedge and fb >= 0:
+        wedge = _dot(_sub(q, xi), _frame_w(frame, fb, edge_slots[e, 1])) <= 0.0
+    tot = ai + aj
+    lj = ai / tot if tot != 0.0 else 0.0
+    li = aj / tot if tot != 0.0 else 0.0
+    point = _add(_scale(li, xi), _scale(lj, xj))
+    dvec = _sub(q, point)
+    dist = np.sqrt(_dot(dvec, dvec))
+    if dist > DEGENERATE_TOL * r:
+        n = _scale(1.0 / dist, dvec)
+    else:
+        nb_ = _frame_n(frame, fb) if fb >= 0 else (0.0, 0.0, 0.0)
+        n = _unit(_add(_frame_n(frame, fa), nb_))
+        n = _scale(_sign_side(pf, p0, point, n), n)
+    return wedge, li, lj, point, n, dist
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _apply(v, i0, i1, i2, lam, point, n, delta, weight, law, tool, outs):  # type: ignore[no-untyped-def]
+    """The law at one contact: barycentric shares to vertices i0..i2, minus the sum to the tool.
+
+    ``tool`` = (tip centre, tool velocity, tool index); ``outs`` = (vertex forces, tool forces, tool
+    torques, penetrations).
+    """
+    p0, tv, t = tool
+    out_f, out_tf, out_tt, out_pen = outs
+    vs = _add(_add(_scale(lam[0], _row(v, i0)), _scale(lam[1], _row(v, i1))), _scale(lam[2], _row(v, i2)))
+    v_rel = _sub(vs, tv)
+    rate = _dot(n, v_rel)
+    fn = hunt_crossley(law, delta, rate)  # Hunt & Crossley normal force
+    vt = _sub(v_rel, _scale(rate, n))
+    scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])  # regularised Coulomb friction
+    force = _scale(weight, _sub(_scale(-scale, vt), _scale(fn, n)))
+    for k in range(3):
+        out_f[i0, k] += lam[0] * force[k]
+        out_f[i1, k] += lam[1] * force[k]
+        out_f[i2, k] += lam[2] * force[k]
+    tau = _cross(_sub(point, p0), force)
+    for k in range(3):
+        out_tf[t, k] -= force[k]
+        out_tt[t, k] -= tau[k]
+    out_pen[t] = max(out_pen[t], delta)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _face_side(c0, cf):  # type: ignore[no-untyped-def]
+    """+-1: the side of the plane the far end (distance cf) lies on, else the tip's, else +1."""
+    if cf != 0.0:
+        return 1.0 if cf > 0.0 else -1.0
+    if c0 != 0.0:
+        return 1.0 if c0 > 0.0 else -1.0
+    return 1.0
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _face_piece(x, topo, frame, f, p0, a, length):  # type: ignore[no-untyped-def]
+    """Stretch of the shaft over face f's open prism: (start, end), empty when end <= start."""
+    slot_lo = topo[SLOT_LO]
+    lo, hi = 0.0, np.inf
+    empty = False
+    for k in range(3):
+        w = _frame_w(frame, f, k)
+        s0 = _dot(_sub(p0, _row(x, slot_lo[f, k])), w)
+        g = _dot(a, w)
+        if g > 0.0:
+            lo = max(lo, -s0 / g)
+        elif g < 0.0:
+            hi = min(hi, -s0 / g)
+        elif s0 <= 0.0:
+            empty = True
+    lo = min(max(lo, 0.0), length)
+    hi = min(max(hi, 0.0), length)
+    if empty:
+        hi = lo
+    return lo, hi
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen):  # type: ignore[no-untyped-def]
+    """One environment: add the tools' contact forces into ``out_f`` (N, 3); write ``out_tf``, ``out_tt``
+    (T, 3) (force and torque about the tip on each tool) and ``out_pen`` (T,) (deepest penetration).
+
+    ``x``, ``v`` (N, 3) m, m/s; ``tip``, ``tool_v`` (T, 3) m, m/s; ``topo`` from :func:`pack_topology`,
+    ``tools`` from :func:`pack_tools`, ``law`` (5,) from ``ContactLaw.as_array``, ``scratch`` from
+    :func:`make_scratch`. Any float dtype; arithmetic in float64.
+    """
+    radius, length_t, axis = tools
+    frame, fsig, fflag, eflag, pieces = scratch
+    faces, face_edges, edges, edge_faces = topo[FACES], topo[FACE_EDGES], topo[EDGES], topo[EDGE_FACES]
+    ve_ptr, ve, vnbr, vf_ptr, vf = topo[VE_PTR], topo[VE], topo[VNBR], topo[VF_PTR], topo[VF]
+    n_faces, n_edges, n_vertices = faces.shape[0], edges.shape[0], x.shape[0]
+    face_frames(x, topo, frame)
+    for t in range(radius.shape[0]):
+        r, length = np.float64(radius[t]), np.float64(length_t[t])
+        p0, a, tv = _row(tip, t), _row(axis, t), _row(tool_v, t)
+        pf = _add(p0, _scale(length, a))
+        capsule = length > 0.0
+        mid = _add(p0, _scale(0.5 * length, a))
+        reach_t = 0.5 * length + r
+        tool = (p0, tv, t)
+        outs = (out_f, out_tf, out_tt, out_pen)
+        out_pen[t] = 0.0
+        for k in range(3):
+            out_tf[t, k] = 0.0
+            out_tt[t, k] = 0.0
+        n_pieces = 0
+        # Faces: broad phase, pieces and point candidates (applied after the edges, for the seams).
+        for f in range(n_faces):
+            fflag[f] = 0
+            d = _sub(mid, (frame[f, CEN], frame[f, CEN + 1], frame[f, CEN + 2]))
+            reach = (frame[f, RAD] + reach_t) * (1.0 + 1e-6)
+            if _dot(d, d) > reach * reach:
+                continue
+            fflag[f] = NEAR
+            n = _frame_n(frame, f)
+            c0 = _dot(_sub(p0, _row(x, faces[f, 0])), n)
+            c1 = _dot(a, n)
+            cf = c0 + length * c1
+            if capsule and abs(c1) <= PARALLEL_TOL:
+                lo, hi = _face_piece(x, topo, frame, f, p0, a, length)
+                if hi > lo:
+                    sig = 0.5 * (lo + hi)
+                    inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, sig)
+                    if inside and r - dist > 0.0:
+                        fflag[f] |= PIECE
+                        pieces[n_pieces, 0], pieces[n_pieces, 1] = 0.0, f
+                        pieces[n_pieces, 2], pieces[n_pieces, 3] = sig, hi - lo
+                        n_pieces += 1
+                continue
+            if capsule and c0 * cf <= 0.0:
+                sig = length * c0 / (c0 - cf)
+            elif abs(c0) <= abs(cf):
+                sig = 0.0
+            else:
+                sig = length
+            sig = min(max(sig, 0.0), length)
+            inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, sig)
+            if inside and r - dist > 0.0:
+                fflag[f] |= POINT
+                fsig[f] = sig
+        # Edges: pieces, and point contacts off the seams of face pieces.
+        for e in range(n_edges):
+            eflag[e] = 0
+            fa, fb = edge_faces[e, 0], edge_faces[e, 1]
+            if fflag[fa] == 0:
+                continue
+            xi = _row(x, edges[e, 0])
+            ed = _sub(_row(x, edges[e, 1]), xi)
+            ee = _dot(ed, ed)
+            rel = _sub(p0, xi)
+            bb, cc, ff = _dot(a, ed), _dot(a, rel), _dot(ed, rel)
+            denom = ee - bb * bb
+            par = capsule and denom <= PARALLEL_TOL2 * ee and ee > 0.0
+            sig, e_lo, e_hi = 0.0, 0.0, 0.0
+            if par:
+                r_lo, r_hi = -ff / bb, (ee - ff) / bb
+                e_lo = min(max(r_lo if bb > 0.0 else r_hi, 0.0), length)
+                e_hi = min(max(r_hi if bb > 0.0 else r_lo, 0.0), length)
+                if not e_hi > e_lo:
+                    continue
+                sig = 0.5 * (e_lo + e_hi)
+            elif capsule and ee > 0.0:
+                sig = min(max((bb * ff - cc * ee) / denom, 0.0), length)
+                tt = (bb * sig + ff) / ee
+                if tt < 0.0:
+                    sig = min(max(-cc, 0.0), length)
+                elif tt > 1.0:
+                    sig = min(max(bb - cc, 0.0), length)
+            wedge, li, lj, point, n, dist = _edge_at(x, topo, frame, e, p0, a, pf, r, sig)
+            if not (wedge and r - dist > 0.0):
+                continue
+            if par:
+                eflag[e] = 1
+                pieces[n_pieces, 0], pieces[n_pieces, 1] = 1.0, e
+                pieces[n_pieces, 2], pieces[n_pieces, 3] = sig, e_hi - e_lo
+                n_pieces += 1
+            elif not (fflag[fa] & PIECE) and not (fb >= 0 and fflag[fb] & PIECE):
+                i, j = edges[e, 0], edges[e, 1]
+                _apply(v, i, j, i, (li, lj, 0.0), point, n, r - dist, 1.0, law, tool, outs)
+        # Faces: point contacts, unless they border an edge piece.
+        for f in range(n_faces):
+            if not fflag[f] & POINT:
+                continue
+            if eflag[face_edges[f, 0]] or eflag[face_edges[f, 1]] or eflag[face_edges[f, 2]]:
+                continue
+            n = _frame_n(frame, f)
+            c0 = _dot(_sub(p0, _row(x, faces[f, 0])), n)
+            c1 = _dot(a, n)
+            cf = c0 + length * c1
+            inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, fsig[f])
+            side = (
+                (1.0 if cf > 0.0 else -1.0)
+                if cf != 0.0
+                else ((1.0 if c0 > 0.0 else -1.0) if c0 != 0.0 else 1.0)
+            )
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            _apply(v, i0, i1, i2, lam, point, _scale(side, n), r - dist, 1.0, law, tool, outs)
+        # Vertices: inside the cone of every incident edge, off the seams.
+        for vi in range(n_vertices):
+            if fflag[vf[vf_ptr[vi]]] == 0:
+                continue
+            xv = _row(x, vi)
+            sig = min(max(_dot(_sub(xv, p0), a), 0.0), length)
+            q = _add(p0, _scale(sig, a))
+            dvec = _sub(q, xv)
+            dist = np.sqrt(_dot(dvec, dvec))
+            if not r - dist > 0.0:
+                continue
+            ok = True
+            for m in range(ve_ptr[vi], ve_ptr[vi + 1]):
+                if _dot(_sub(q, xv), _sub(_row(x, vnbr[m]), xv)) > 0.0 or eflag[ve[m]]:
+                    ok = False
+                    break
+            for m in range(vf_ptr[vi], vf_ptr[vi + 1]):
+                if fflag[vf[m]] & PIECE:
+                    ok = False
+            if not ok:
+                continue
+            if dist > DEGENERATE_TOL * r:
+                n = _scale(1.0 / dist, dvec)
+            else:
+                acc = (0.0, 0.0, 0.0)
+                for m in range(vf_ptr[vi], vf_ptr[vi + 1]):
+                    acc = _add(acc, _frame_n(frame, vf[m]))
+                n = _unit(acc)
+                n = _scale(_sign_side(pf, p0, xv, n), n)
+            _apply(v, vi, vi, vi, (1.0, 0.0, 0.0), xv, n, r - dist, 1.0, law, tool, outs)
+        # Line contacts: one law's worth shared by stretch length.
+        total = 0.0
+        for m in range(n_pieces):
+            total += pieces[m, 3]
+        for m in range(n_pieces):
+            feature, sig, share = int(pieces[m, 1]), pieces[m, 2], pieces[m, 3] / total
+            if pieces[m, 0] == 0.0:
+                n = _frame_n(frame, feature)
+                c0 = _dot(_sub(p0, _row(x, faces[feature, 0])), n)
+                c1 = _dot(a, n)
+                cf = c0 + length * c1
+                inside, lam, point, dist = _face_at(x, topo, frame, feature, p0, a, c0, c1, sig)
+                side = (
+                    (1.0 if cf > 0.0 else -1.0)
+                    if cf != 0.0
+                    else ((1.0 if c0 > 0.0 else -1.0) if c0 != 0.0 else 1.0)
+                )
+                i0, i1, i2 = faces[feature, 0], faces[feature, 1], faces[feature, 2]
+                n = _scale(side, n)
+            else:
+                wedge, li, lj, point, n, dist = _edge_at(x, topo, frame, feature, p0, a, pf, r, sig)
+                i0, i1, i2 = edges[feature, 0], edges[feature, 1], edges[feature, 0]
+                lam = (li, lj, 0.0)
+            _apply(v, i0, i1, i2, lam, point, n, r - dist, share, law, tool, outs)
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen):  # type: ignore[no-untyped-def]
+    """Every environment of a batch in turn: ``out_f`` (B, N, 3) is zeroed and filled, tools as above."""
+    for b in range(x.shape[0]):
+        out_f[b] = 0.0
+        tool_contact_env(
+            x[b],
+            v[b],
+            tip[b],
+            tool_v[b],
+            topo,
+            tools,
+            law,
+            scratch,
+            out_f[b],
+            out_tf[b],
+            out_tt[b],
+            out_pen[b],
+        )
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def plane_contact_env(x, v, point, normal, law, out_f):  # type: ignore[no-untyped-def]
+    """One environment: add vertex-plane contact forces of planes (P, 3) into ``out_f`` (N, 3)."""
+    for i in range(x.shape[0]):
+        xi, vi = _row(x, i), _row(v, i)
+        acc = (0.0, 0.0, 0.0)
+        for p in range(point.shape[0]):
+            n = _row(normal, p)
+            delta = -_dot(_sub(xi, _row(point, p)), n)
+            rate = -_dot(vi, n)
+            fn = hunt_crossley(law, delta, rate) if delta > 0.0 else 0.0
+            vt = _sub(vi, _scale(_dot(vi, n), n))
+            scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])
+            acc = _add(acc, _add(_scale(fn, n), _scale(-scale, vt)))
+        for k in range(3):
+            out_f[i, k] += acc[k]
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def plane_contact_batch(x, v, point, normal, law, out_f):  # type: ignore[no-untyped-def]
+    """Every environment of a batch in turn into ``out_f`` (B, N, 3), zeroed first."""
+    for b in range(x.shape[0]):
+        out_f[b] = 0.0
+        plane_contact_env(x[b], v[b], point, normal, law, out_f[b])
+
+
+def pack_topology(topo: ContactTopology) -> tuple[Any, ...]:
+    """The topology as the kernels read it: a tuple of contiguous int64 arrays, indexed by FACES.. VF."""
+    fields = (
+        topo.faces,
+        topo.slot_lo,
+        topo.slot_hi,
+        topo.face_edges,
+        topo.edges,
+        topo.edge_faces,
+        topo.edge_slots,
+        topo.vertex_edges_ptr,
+        topo.vertex_edges,
+        topo.vertex_nbrs,
+        topo.vertex_faces_ptr,
+        topo.vertex_faces,
+    )
+    return tuple(np.ascontiguousarray(a, np.int64) for a in fields)
+
+
+def pack_tools(tools: Tools) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(radius (T,), length (T,), axis (T, 3))``, float64, as the kernels read them."""
+    return (
+        np.ascontiguousarray(tools.radius_m),
+        np.ascontiguousarray(tools.length_m),
+        np.ascontiguousarray(tools.axis),
+    )
+
+
+def make_scratch(topo: ContactTopology) -> tuple[Any, ...]:
+    """Work arrays of :func:`tool_contact_env` for one topology (reusable, one caller at a time)."""
+    n_faces, n_edges = topo.faces.shape[0], topo.edges.shape[0]
+    return (
+        np.zeros((n_faces, N_FRAME)),
+        np.zeros(n_faces),
+        np.zeros(n_faces, np.int64),
+        np.zeros(n_edges, np.int64),
+        np.zeros((n_faces + n_edges, 4)),
+    )
+
+
+def tool_contact(
+    topo: ContactTopology,
+    tools: Tools,
+    x: FloatArray,
+    v: FloatArray,
+    tip_m: FloatArray,
+    tool_velocity: FloatArray,
+) -> ToolContact:
+    """Compiled twin of :func:`cavity_env.physics.contact.tool_contact` (same arguments and result)."""
+    b, t = x.shape[0], tools.n_tools
+    out_f, out_tf = np.zeros(x.shape), np.zeros((b, t, 3))
+    out_tt, out_pen = np.zeros((b, t, 3)), np.zeros((b, t))
+    tool_contact_batch(
+        x,
+        v,
+        np.ascontiguousarray(tip_m),
+        np.ascontiguousarray(tool_velocity),
+        pack_topology(topo),
+        pack_tools(tools),
+        tools.law.as_array(),
+        make_scratch(topo),
+        out_f,
+        out_tf,
+        out_tt,
+        out_pen,
+    )
+    dtype = np.result_type(x.dtype, np.float32)
+    return ToolContact(*(a.astype(dtype, copy=False) for a in (out_f, out_tf, out_tt, out_pen)))
+
+
+def plane_contact(planes: Planes, x: FloatArray, v: FloatArray) -> FloatArray:
+    """Compiled twin of :func:`cavity_env.physics.contact.plane_contact`, (B, N, 3), N."""
+    out = np.zeros(x.shape)
+    plane_contact_batch(x, v, planes.point_m, planes.normal, planes.law.as_array(), out)
+    return out.astype(np.result_type(x.dtype, np.float32), copy=False)
