@@ -10,6 +10,7 @@ from .select import cap_vertices, vertex_normals, vertices_within
 from .surface import SurfaceMesh
 from .topology import Topology, build_topology
 from .validate import validate_mesh
+from .vectors import unit_vector
 
 __all__ = [
     "PRIMITIVES",
@@ -26,6 +27,7 @@ __all__ = [
     "primitive",
     "stomach",
     "tube",
+    "unit_vector",
     "validate_mesh",
     "vertex_normals",
     "vertices_within",

@@ -9,6 +9,7 @@ import scipy.sparse
 from numpy.typing import ArrayLike
 
 from .surface import FloatArray, IntArray, SurfaceMesh
+from .vectors import unit_vector
 
 
 def _positions(mesh: SurfaceMesh | ArrayLike) -> FloatArray:
@@ -41,12 +42,13 @@ def cap_vertices(mesh: SurfaceMesh | ArrayLike, direction: ArrayLike, fraction: 
     vertex; vertices on the threshold plane (within round-off) are included.
     """
     points = _positions(mesh)
-    axis = np.asarray(direction, dtype=np.float64)
-    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.any(axis):
-        raise ValueError(f"direction must be 3 finite coordinates, not all zero, got {direction!r}")
+    try:
+        axis = np.asarray(unit_vector(direction))  # overflow-safe: (0, 0, -1e200) is (0, 0, -1)
+    except ValueError:
+        raise ValueError(f"direction must be 3 finite coordinates, not all zero, got {direction!r}") from None
     if not math.isfinite(fraction) or not 0 < fraction <= 1:
         raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
-    height = points @ (axis / np.linalg.norm(axis))
+    height = points @ axis
     top, bottom = float(height.max()), float(height.min())
     extent = top - bottom
     threshold = top - fraction * extent - 1e-9 * max(extent, abs(top))

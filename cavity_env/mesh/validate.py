@@ -39,6 +39,16 @@ def _as_vertices(vertices: ArrayLike, where: str) -> FloatArray:
     return v.astype(np.float64)
 
 
+def check_finite(vertices: FloatArray, where: str) -> None:
+    """Refuse vertices with a NaN or infinite coordinate, naming them (``where`` starts the message)."""
+    nonfinite = np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))
+    if nonfinite.size:
+        raise MeshError(
+            f"{where}: {nonfinite.size} vertices have non-finite coordinates "
+            f"({_listing((f'vertex {i}' for i in nonfinite[:_SHOW]), nonfinite.size)})"
+        )
+
+
 def _as_faces(faces: ArrayLike, where: str, n_vertices: int) -> IntArray:
     f = np.asarray(faces)
     if f.size == 0:
@@ -234,12 +244,7 @@ def validate_mesh(
     v = _as_vertices(vertices, where)
     if v.shape[0] < min_vertices:
         raise MeshError(f"{where}: too few vertices: {v.shape[0]} < min_vertices = {min_vertices}")
-    nonfinite = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
-    if nonfinite.size:
-        raise MeshError(
-            f"{where}: {nonfinite.size} vertices have non-finite coordinates "
-            f"({_listing((f'vertex {i}' for i in nonfinite[:_SHOW]), nonfinite.size)})"
-        )
+    check_finite(v, where)
     f = _as_faces(faces, where, v.shape[0])
     _check_faces(v, f, where)
     edges = _edges(f)

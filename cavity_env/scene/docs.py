@@ -1,6 +1,6 @@
 """Generate ``scenarios/README.md``, the reference of the scene file format, from the spec dataclasses.
 
-Every row comes from field metadata (:func:`~cavity_env.scene.schema.field_docs`), the primitives'
+Every row comes from field metadata (:func:`~cavity_env.scene.strict.field_docs`), the primitives'
 signatures and the integrator registry, so the reference cannot drift from the loader. Run
 ``python -m cavity_env.scene.docs`` after changing a field; ``tests/scene/test_docs.py`` fails while the
 committed file differs from :func:`render_scene_docs`.
@@ -16,8 +16,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from cavity_env.scene.schema import field_docs, table_class
 from cavity_env.scene.spec import Scene
+from cavity_env.scene.strict import field_docs, table_class
 
 README = Path(__file__).resolve().parents[2] / "scenarios" / "README.md"
 """The generated file (in the repository, whatever ``$CAVITY_ENV_SCENARIOS`` says)."""
@@ -81,11 +81,13 @@ optional: an absent key takes the default below. The scene files here hold numbe
 - **Strict loading.** An unknown key, a wrong type, a non-finite number (TOML `nan`, `inf`) or a value
   outside *allowed* is refused with a `SceneError` naming the file, the table, the key, the value and what
   is allowed. A quoted number is a string and is refused: write `ks = 1e6`, not `ks = "1e6"` (TOML reads an
-  unquoted `1e6` as a number; PyYAML would read it as a string). An integer is accepted for a float.
+  unquoted `1e6` as a number; PyYAML would read it as a string). An integer is accepted for a float, and in
+  an override a NumPy scalar for the number it holds (`np.float32(80)`); a boolean is never a number.
 - **Names and paths.** `load_scene("sphere")` reads `sphere.toml` from the scenario folder:
   `$CAVITY_ENV_SCENARIOS` if set, else this folder. An argument ending in `.toml` or holding a path separator
   is a path. An unknown name is refused with the list of available scenes. `[mesh] file` is relative to the
-  scene file. The default scene is `sphere`.
+  scene file. The default scene is `sphere`. A scene's `name` is 1-64 letters, digits, `_` or `-`: output
+  files are named after it, so it can never point outside the folder they are written to.
 - **Overrides.** `load_scene("sphere", {{"material.ks": 80.0, "simulation.dt_s": 1e-3}})` sets dotted keys in
   the raw table before validation, so an override is checked exactly like the file; a missing table is
   created. A dotted key cannot reach into a value (`"material.ks.x"` is refused), and `source` is set by the
@@ -95,10 +97,18 @@ optional: an absent key takes the default below. The scene files here hold numbe
   that estimate is refused, with the limit in the message; `[simulation] allow_unstable_dt = true` runs it
   anyway (a divergence then ends the episode with `info["unstable"]`, never a silent clamp).
 - **Derived values** are properties, never keys: the control period `control_dt_s = dt_s * substeps`.
-- **Cross-field checks.** `placement = "fixed"` needs one entry of `directions` per probe; every direction
-  vector is non-zero; `pin = "indices"` needs `indices`, each below the mesh's vertex count (checked when
-  the scene is built); `force_fraction_range` is `[low, high]` with low <= high; `press_s < duration_s`;
-  `[mesh.params]` keys are the primitive's parameters; `[simulation.options]` keys are the integrator's.
+- **Directions** (`[support] direction`, `[probes] region_direction` and `directions`, `[press] direction`
+  and `patch_direction`) may have any finite, non-zero length: they are stored as unit vectors, scaled by
+  their largest component before the norm is taken (`cavity_env.mesh.unit_vector`), so `[0, 0, -1e200]` is
+  `(0, 0, -1)` and `[1e-300, 0, 0]` is `(1, 0, 0)`. A zero vector is refused.
+- **Cross-field checks.** `placement = "fixed"` needs one entry of `directions` per probe; `pin = "indices"`
+  needs `indices`, each below the mesh's vertex count (checked when the scene is built);
+  `force_fraction_range` is `[low, high]` with low <= high; `press_s < duration_s`; `[mesh.params]` keys
+  are the primitive's parameters (refused even with a mesh file, where they are unused);
+  `[simulation.options]` keys are the integrator's, each of the type of its parameter. Step counts are
+  bounded, checked at load and again once a preset has chosen the step: settling a goal takes at most
+  1e6 physics steps (`settle_time_s / dt_s`), a press-release run at most 1e8 (`duration_s / dt_s`) and
+  1e6 samples (`duration_s / record_every_s`).
 
 ## Example
 
@@ -164,7 +174,8 @@ def _mesh_params() -> list[str]:
         "#### `[mesh.params]`",
         "",
         "The chosen primitive's own parameters, passed to it as keyword arguments; any other key is refused.",
-        "Absent keys take the primitive's defaults. Ignored when `[mesh] file` is set.",
+        "Absent keys take the primitive's defaults. Unused when `[mesh] file` is set (unknown keys are still",
+        "refused).",
         "",
         *_table(("primitive", "keys and defaults", "shape"), rows),
     ]
@@ -182,8 +193,8 @@ def _simulation_options() -> list[str]:
     return [
         "#### `[simulation.options]`",
         "",
-        "Options of the chosen integrator, passed to `cavity_env.physics.make_integrator`; any other key is",
-        f"refused. {plain} take none.",
+        "Options of the chosen integrator, passed to `cavity_env.physics.make_integrator`; any other key, or",
+        f"a value of another type than the parameter's, is refused. {plain} take none.",
         "",
         *_table(("integrator", "keys and defaults", "method"), rows),
     ]

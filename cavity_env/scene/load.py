@@ -8,7 +8,8 @@ install or a bare checkout has no such package on disk (setuptools' editable fin
 folders without code), so there the same files are read from the checkout's ``scenarios/``.
 
 Dotted overrides (``{"material.ks": 100.0}``) are applied to the raw table before validation, so they
-are checked exactly like the file.
+are checked exactly like the file. After the per-key checks of the strict loader come the cross-field
+checks (:func:`check_scene`) and the normalisation of every direction to a unit vector.
 """
 
 from __future__ import annotations
@@ -21,10 +22,19 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, get_type_hints
 
-from cavity_env.scene.schema import SceneError, apply_overrides, from_dict
-from cavity_env.scene.spec import Scene
+from cavity_env.mesh import unit_vector
+from cavity_env.scene.errors import SceneError
+from cavity_env.scene.spec import (
+    MAX_RECORDS,
+    MAX_RUN_STEPS,
+    MAX_SETTLE_STEPS,
+    Scene,
+    SimulationSpec,
+    Vec3,
+)
+from cavity_env.scene.strict import apply_overrides, convert, from_dict
 
 DEFAULT_SCENARIO = "sphere"
 """The built-in default scene: a small, fast sphere."""
@@ -91,23 +101,33 @@ def parse_scene(
 ) -> Scene:
     """Validate a raw scene table (as read from TOML) into a :class:`Scene`."""
     overrides = overrides or {}
-    raw = apply_overrides(dict(data), overrides, source=source)
-    if "source" in raw:
-        raise SceneError(f"{source}: top level: 'source' is set by the loader, not by the file")
     try:
-        scene = from_dict(Scene, raw, source=source)
+        raw = apply_overrides(dict(data), overrides, source=source, error=SceneError)
+        if "source" in raw:
+            raise SceneError(
+                f"{source}: top level: 'source' is set by the loader, not by the file", ["source"]
+            )
+        scene = from_dict(Scene, raw, source=source, error=SceneError)
         scene = replace(scene, source=source)
+        scene = normalise_directions(scene)
         check_scene(scene)
+        scene = check_integrator_options(scene)
     except SceneError as err:
-        blamed = _override_behind(str(err), overrides)
+        blamed = _override_behind(err, overrides)
         if blamed is None:
             raise
-        raise SceneError(f"{err} (set by the override {blamed!r} = {overrides[blamed]!r})") from err
+        raise SceneError(f"{err} (set by the override {blamed!r} = {overrides[blamed]!r})", err.keys) from err
     return scene
 
 
-def _override_behind(message: str, overrides: Mapping[str, Any]) -> str | None:
-    """The dotted override whose key a validation ``message`` names, if any (the file is not to blame)."""
+def _override_behind(err: SceneError, overrides: Mapping[str, Any]) -> str | None:
+    """The dotted override that set a key the error blames, if any (the file is not to blame)."""
+    for dotted in overrides:
+        if any(key == dotted or key.startswith(dotted + ".") for key in err.keys):
+            return dotted
+    if err.keys:
+        return None
+    message = str(err)  # an error that names no keys: look for the key in its words
     for dotted in overrides:
         *tables, key = dotted.split(".")
         where = f"[{'.'.join(tables)}]" if tables else "top level:"
@@ -118,6 +138,86 @@ def _override_behind(message: str, overrides: Mapping[str, Any]) -> str | None:
     return None
 
 
+def _directions(scene: Scene) -> list[tuple[str, str, Vec3]]:
+    """(table, key, vector) of every direction the scene gives."""
+    probes = scene.probes
+    found = [
+        ("support", "direction", scene.support.direction),
+        ("probes", "region_direction", probes.region_direction),
+        *(("probes", f"directions[{i}]", d) for i, d in enumerate(probes.directions)),
+    ]
+    if scene.press is not None:
+        found += [
+            ("press", "direction", scene.press.direction),
+            ("press", "patch_direction", scene.press.patch_direction),
+        ]
+    return found
+
+
+def normalise_directions(scene: Scene) -> Scene:
+    """The scene with every direction as a unit vector; a zero vector is refused, naming its key.
+
+    :func:`cavity_env.mesh.unit_vector` scales by the largest component first, so ``[0, 0, -1e200]``
+    (whose plain norm overflows) and ``[1e-300, 0, 0]`` (whose squared norm underflows) are accepted.
+    """
+    units: dict[tuple[str, str], Vec3] = {}
+    for table, key, vec in _directions(scene):
+        try:
+            units[table, key] = unit_vector(vec)
+        except ValueError as err:
+            raise SceneError(
+                f"{scene.source}: [{table}] {key} = {list(vec)}: {err}", [f"{table}.{key.split('[')[0]}"]
+            ) from err
+    probes = replace(
+        scene.probes,
+        region_direction=units["probes", "region_direction"],
+        directions=tuple(units["probes", f"directions[{i}]"] for i in range(len(scene.probes.directions))),
+    )
+    press = scene.press
+    if press is not None:
+        press = replace(
+            press, direction=units["press", "direction"], patch_direction=units["press", "patch_direction"]
+        )
+    support = replace(scene.support, direction=units["support", "direction"])
+    return replace(scene, support=support, probes=probes, press=press)
+
+
+def check_step_counts(scene: Scene) -> None:
+    """Refuse durations that need more physics steps (or samples) than a run may take, naming the key.
+
+    Called at load with the file's ``dt_s`` and again by ``build_scene`` once a preset has chosen its
+    step; the counts are ratios of floats, so a tiny ``dt_s`` gives ``inf`` here, never an overflow.
+    """
+    src, sim, goal = scene.source, scene.simulation, scene.goal
+    steps = goal.settle_time_s / sim.dt_s
+    if not steps <= MAX_SETTLE_STEPS:
+        raise SceneError(
+            f"{src}: [goal] settle_time_s = {goal.settle_time_s!r}: needs {steps:.3g} physics steps of dt_s ="
+            f" {sim.dt_s:g} s; allowed: <= {MAX_SETTLE_STEPS} steps, i.e. settle_time_s <="
+            f" {MAX_SETTLE_STEPS * sim.dt_s:.6g} s at this step",
+            ["goal.settle_time_s", "simulation.dt_s"],
+        )
+    press = scene.press
+    if press is None:
+        return
+    steps = press.duration_s / sim.dt_s
+    if not steps <= MAX_RUN_STEPS:
+        raise SceneError(
+            f"{src}: [press] duration_s = {press.duration_s!r}: needs {steps:.3g} physics steps of dt_s ="
+            f" {sim.dt_s:g} s; allowed: <= {MAX_RUN_STEPS} steps, i.e. duration_s <="
+            f" {MAX_RUN_STEPS * sim.dt_s:.6g} s at this step",
+            ["press.duration_s", "simulation.dt_s"],
+        )
+    records = press.duration_s / press.record_every_s
+    if not records <= MAX_RECORDS:
+        raise SceneError(
+            f"{src}: [press] record_every_s = {press.record_every_s!r}: gives {records:.3g} samples over"
+            f" duration_s = {press.duration_s:g} s; allowed: <= {MAX_RECORDS} samples, i.e. record_every_s"
+            f" >= {press.duration_s / MAX_RECORDS:.6g} s",
+            ["press.record_every_s", "press.duration_s"],
+        )
+
+
 def check_scene(scene: Scene) -> None:
     """Cross-field checks that a single key's range cannot express."""
     src = scene.source
@@ -125,46 +225,90 @@ def check_scene(scene: Scene) -> None:
     if probes.placement == "fixed" and len(probes.directions) != probes.count:
         raise SceneError(
             f"{src}: [probes] directions: {len(probes.directions)} given, placement = 'fixed' needs one per"
-            f" probe (count = {probes.count})"
+            f" probe (count = {probes.count})",
+            ["probes.directions", "probes.count", "probes.placement"],
         )
-    for table, key, vec in (
-        ("support", "direction", scene.support.direction),
-        ("probes", "region_direction", probes.region_direction),
-        *(("probes", f"directions[{i}]", d) for i, d in enumerate(probes.directions)),
-        *(
-            (
-                ("press", "direction", scene.press.direction),
-                ("press", "patch_direction", scene.press.patch_direction),
-            )
-            if scene.press
-            else ()
-        ),
-    ):
-        if sum(c * c for c in vec) == 0.0:
-            raise SceneError(f"{src}: [{table}] {key} = {list(vec)}: must be a non-zero vector")
     if scene.support.pin == "indices" and not scene.support.indices:
-        raise SceneError(f"{src}: [support] indices: empty, but pin = 'indices' needs at least one vertex")
+        raise SceneError(
+            f"{src}: [support] indices: empty, but pin = 'indices' needs at least one vertex",
+            ["support.indices", "support.pin"],
+        )
     lo, hi = scene.goal.force_fraction_range
     if lo > hi:
-        raise SceneError(f"{src}: [goal] force_fraction_range = {[lo, hi]}: the low end exceeds the high end")
+        raise SceneError(
+            f"{src}: [goal] force_fraction_range = {[lo, hi]}: the low end exceeds the high end",
+            ["goal.force_fraction_range"],
+        )
     if scene.press is not None and not scene.press.press_s < scene.press.duration_s:
         raise SceneError(
             f"{src}: [press] press_s = {scene.press.press_s}: must be shorter than duration_s ="
-            f" {scene.press.duration_s}"
+            f" {scene.press.duration_s}",
+            ["press.press_s", "press.duration_s"],
         )
-    if scene.mesh.file == "":
-        from cavity_env.mesh import PRIMITIVES
+    check_step_counts(scene)
+    from cavity_env.mesh import PRIMITIVES
 
-        allowed = list(inspect.signature(PRIMITIVES[scene.mesh.primitive]).parameters)
-        unknown = sorted(set(scene.mesh.params) - set(allowed))
-        if unknown:
+    # Checked with a mesh file too: a key no primitive knows would be silently ignored there.
+    allowed = list(inspect.signature(PRIMITIVES[scene.mesh.primitive]).parameters)
+    unknown = sorted(set(scene.mesh.params) - set(allowed))
+    if unknown:
+        shown = ", ".join(unknown)
+        if scene.mesh.file:
             raise SceneError(
-                f"{src}: [mesh.params] unknown key(s) {', '.join(unknown)} for primitive"
-                f" {scene.mesh.primitive!r}; allowed keys: {', '.join(allowed)}"
+                f"{src}: [mesh.params] unknown key(s) {shown}: [mesh.params] holds the parameters of the"
+                f" primitive {scene.mesh.primitive!r} ({', '.join(allowed)}), and a mesh file ([mesh] file ="
+                f" {scene.mesh.file!r}) takes none; scale it with [mesh] scale",
+                [f"mesh.params.{k}" for k in unknown],
             )
+        raise SceneError(
+            f"{src}: [mesh.params] unknown key(s) {shown} for primitive"
+            f" {scene.mesh.primitive!r}; allowed keys: {', '.join(allowed)}",
+            [f"mesh.params.{k}" for k in unknown],
+        )
+
+
+def _option_hints(sim: SimulationSpec) -> dict[str, Any]:
+    """The annotated type of each option of the scene's integrator (its factory's parameters)."""
+    from cavity_env.physics.integrators import INTEGRATORS
+
+    info = INTEGRATORS.get(sim.integrator)
+    if info is None:
+        return {}
+    factory = info.factory
+    try:
+        hints = get_type_hints(factory.__init__ if inspect.isclass(factory) else factory)  # type: ignore[misc]
+    except (NameError, TypeError):  # an annotation that does not resolve: leave the types to physics
+        return {}
+    return {name: hints[name] for name in info.options if name in hints}
+
+
+def check_integrator_options(scene: Scene) -> Scene:
+    """The scene with its ``[simulation.options]`` typed and accepted by the integrator, else refused.
+
+    Each option's type is its factory parameter's annotation, checked here so that ``rtol = "x"`` is
+    refused naming ``rtol`` (the integrators check ranges, not types); the values must then build the
+    integrator (:func:`cavity_env.physics.integrators.make_integrator`).
+    """
     from cavity_env.physics.integrators import make_integrator
 
+    src, sim = scene.source, scene.simulation
+    hints = _option_hints(sim)
+    options = {
+        key: value
+        if key not in hints
+        else convert(
+            value,
+            hints[key],
+            {},
+            f"{src}: [simulation.options] {key}",
+            key=f"simulation.options.{key}",
+            error=SceneError,
+        )
+        for key, value in sim.options.items()
+    }
     try:
-        make_integrator(scene.simulation.integrator, **scene.simulation.options)
+        make_integrator(sim.integrator, **options)
     except (ValueError, TypeError) as err:
-        raise SceneError(f"{src}: [simulation.options] {err}") from err
+        keys = [f"simulation.options.{k}" for k in options if re.search(rf"\b{re.escape(k)}\b", str(err))]
+        raise SceneError(f"{src}: [simulation.options] {err}", keys or ["simulation.options"]) from err
+    return replace(scene, simulation=replace(sim, options=options))

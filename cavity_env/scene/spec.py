@@ -1,8 +1,10 @@
 """The frozen, typed description of a scene: one dataclass per TOML table.
 
-Units: SI throughout (m, kg, s, N, Pa), stated in each key's name or its ``unit``. Every field's
-default, unit and allowed range live in its metadata; ``scenarios/README.md`` is generated from them.
-Derived values (the control period) are properties, never stored twice.
+This is the scene schema: the format of ``scenarios/*.toml``, loaded by the strict loader
+(:mod:`cavity_env.scene.strict`). Units: SI throughout (m, kg, s, N, Pa), stated in each key's name or
+its ``unit``. Every field's default, unit and allowed range live in its metadata; ``scenarios/README.md``
+is generated from them. Derived values (the control period) are properties, never stored twice.
+Direction vectors are stored as unit vectors (normalised at load, :func:`cavity_env.mesh.unit_vector`).
 """
 
 from __future__ import annotations
@@ -11,12 +13,24 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from cavity_env.physics.model import Terms
-from cavity_env.scene.schema import spec
+from cavity_env.scene.strict import spec
 
 Vec3 = tuple[float, float, float]
 IntegratorName = Literal["explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk"]
 PresetChoice = Literal["none", "fast", "balanced", "accurate"]
 """``[simulation] preset``: "none" or a name of :data:`cavity_env.physics.presets.PRESETS`."""
+NAME_PATTERN = r"[A-Za-z0-9_-]{1,64}"
+"""A scene's ``name``: letters, digits, ``_`` and ``-`` (it names output files, never a path)."""
+MAX_TIME_S = 1e4
+"""Longest simulated duration a scene may ask for (settling, a press-release run), s."""
+MAX_SETTLE_STEPS = 1_000_000
+"""Most physics steps (``settle_time_s / dt_s``) that settling one goal may take."""
+MAX_RUN_STEPS = 100_000_000
+"""Most physics steps (``duration_s / dt_s``) of one press-release run."""
+MAX_RECORDS = 1_000_000
+"""Most samples (``duration_s / record_every_s``) of one press-release time series."""
+MAX_WEIGHT = 1e6
+"""Largest reward weight: with the bounded terms, every reward stays finite by construction."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +78,9 @@ class SupportSpec:
         doc="none; cap: the cap facing `direction`; both_ends: the caps at both ends along `direction`;"
         " indices: the listed `indices`.",
     )
-    direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Outward direction of the pinned cap (or the tube axis).")
+    direction: Vec3 = spec(
+        (0.0, 0.0, -1.0), doc="Outward direction of the pinned cap (or the tube axis); any non-zero length."
+    )
     fraction: float = spec(0.1, doc="Depth of the pinned cap as a fraction of the extent.", gt=0.0, lt=1.0)
     indices: tuple[int, ...] = spec((), doc="Pinned vertex indices when pin = 'indices'.", ge=0)
 
@@ -119,12 +135,20 @@ class ProbeSpec:
         0.5, doc="Friction cone: |tangential| <= mu * normal.", ge=0.0, le=10.0
     )
     patch_radius_m: float = spec(
-        0.012, doc="Radius of the smooth kernel spreading a probe's force.", unit="m", gt=0.0
+        0.03,
+        doc="Radius of the smooth kernel spreading a probe's force; at least 2 mean edge lengths of the"
+        " mesh (checked when the env is made; the default suits the default 162-vertex sphere).",
+        unit="m",
+        gt=0.0,
+        le=10.0,
     )
     placement: Literal["fixed", "sampled"] = spec("sampled", doc="Probe sites fixed or sampled per episode.")
-    directions: tuple[Vec3, ...] = spec((), doc="Fixed sites: directions from the centroid (one per probe).")
+    directions: tuple[Vec3, ...] = spec(
+        (), doc="Fixed sites: directions from the centroid (one per probe, any non-zero length)."
+    )
     region_direction: Vec3 = spec(
-        (0.0, 0.0, 1.0), doc="Sampled sites: vertices whose rest outward normal is near this direction."
+        (0.0, 0.0, 1.0),
+        doc="Sampled sites: vertices whose rest outward normal is near this direction (any non-zero length).",
     )
     region_angle_deg: float = spec(
         60.0,
@@ -139,18 +163,31 @@ class ProbeSpec:
 class GoalSpec:
     """``[goal]``: goal deformations, reachable by construction."""
 
-    markers: int = spec(32, doc="Marker vertices M whose displacement is the goal (0 = all).", ge=0)
+    markers: int = spec(
+        32, doc="Marker vertices M whose displacement is the goal (0 = all).", ge=0, le=1_000_000
+    )
     force_fraction_range: tuple[float, float] = spec(
         (0.3, 1.0), doc="Goal forces as a fraction of max_force_n (difficulty).", ge=0.0, le=1.0
     )
-    settle_time_s: float = spec(1.0, doc="Simulated time to settle a sampled goal force.", unit="s", gt=0.0)
+    settle_time_s: float = spec(
+        1.0,
+        doc="Simulated time to settle a sampled goal force; at most 1e6 physics steps (MAX_SETTLE_STEPS)"
+        " of dt_s.",
+        unit="s",
+        gt=0.0,
+        le=MAX_TIME_S,
+    )
     settle_dtype: Literal["float32", "float64"] = spec(
         "float32",
         doc="Precision of goal settling: float32 runs ~2.5x faster than float64, and its goals differ"
         " from float64 ones by ~1e-4 of success_threshold_m (tests/envs/test_goals.py).",
     )
     success_threshold_m: float = spec(
-        0.002, doc="Success when the RMS marker error is below this.", unit="m", gt=0.0
+        0.002,
+        doc="Success when the RMS marker error is below this (it divides the goal_distance reward).",
+        unit="m",
+        ge=1e-9,
+        le=1e3,
     )
     displacement_scale_m: float = spec(
         0.0,
@@ -166,10 +203,14 @@ class GoalSpec:
 class RewardSpec:
     """``[reward]``: weights of the named reward terms."""
 
-    goal_distance_weight: float = spec(1.0, doc="Weight of -(RMS goal error / success threshold).", ge=0.0)
-    effort_weight: float = spec(0.05, doc="Weight of -(mean squared normalised action).", ge=0.0)
-    success_bonus: float = spec(1.0, doc="Reward while the goal is reached.", ge=0.0)
-    unstable_penalty: float = spec(10.0, doc="Penalty when the simulation diverges.", ge=0.0, le=1e6)
+    goal_distance_weight: float = spec(
+        1.0, doc="Weight of -(RMS goal error / success threshold).", ge=0.0, le=MAX_WEIGHT
+    )
+    effort_weight: float = spec(
+        0.05, doc="Weight of -(mean squared normalised action).", ge=0.0, le=MAX_WEIGHT
+    )
+    success_bonus: float = spec(1.0, doc="Reward while the goal is reached.", ge=0.0, le=MAX_WEIGHT)
+    unstable_penalty: float = spec(10.0, doc="Penalty when the simulation diverges.", ge=0.0, le=MAX_WEIGHT)
 
 
 @dataclass(frozen=True)
@@ -177,7 +218,9 @@ class EpisodeSpec:
     """``[episode]``: episode limits."""
 
     max_steps: int = spec(100, doc="Env steps before truncation.", ge=1, le=1_000_000)
-    hold_steps: int = spec(0, doc="Terminate after holding success this many steps (0 = never).", ge=0)
+    hold_steps: int = spec(
+        0, doc="Terminate after holding success this many steps (0 = never).", ge=0, le=1_000_000
+    )
 
 
 @dataclass(frozen=True)
@@ -187,21 +230,39 @@ class PressSpec:
     force_n: float = spec(
         0.1, doc="Total press force, spread evenly over the patch.", unit="N", ge=0.0, le=1e9
     )
-    direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Direction of the press force.")
-    patch_direction: Vec3 = spec((0.0, 0.0, 1.0), doc="Outward direction of the pressed cap.")
+    direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Direction of the press force (any non-zero length).")
+    patch_direction: Vec3 = spec(
+        (0.0, 0.0, 1.0), doc="Outward direction of the pressed cap (any non-zero length)."
+    )
     patch_fraction: float = spec(
         0.15, doc="Depth of the pressed cap as a fraction of the extent.", gt=0.0, lt=1.0
     )
-    press_s: float = spec(2.0, doc="Press duration.", unit="s", gt=0.0)
-    duration_s: float = spec(6.0, doc="Total simulated time.", unit="s", gt=0.0)
-    record_every_s: float = spec(0.01, doc="Sampling period of the time series.", unit="s", gt=0.0)
+    press_s: float = spec(2.0, doc="Press duration.", unit="s", gt=0.0, le=MAX_TIME_S)
+    duration_s: float = spec(
+        6.0,
+        doc="Total simulated time; at most 1e8 physics steps of dt_s (MAX_RUN_STEPS).",
+        unit="s",
+        gt=0.0,
+        le=MAX_TIME_S,
+    )
+    record_every_s: float = spec(
+        0.01,
+        doc="Sampling period of the time series; at most 1e6 samples per run (MAX_RECORDS).",
+        unit="s",
+        gt=0.0,
+        le=MAX_TIME_S,
+    )
 
 
 @dataclass(frozen=True)
 class Scene:
     """A whole scene: what it models (terms) and only that."""
 
-    name: str = spec("scene", doc="Short name.")
+    name: str = spec(
+        "scene",
+        doc="Short name: 1-64 letters, digits, _ or -. Output files are named after it (never a folder).",
+        pattern=NAME_PATTERN,
+    )
     description: str = spec("", doc="What the scene models.")
     mesh: MeshSpec = field(default_factory=MeshSpec)
     material: MaterialSpec = field(default_factory=MaterialSpec)

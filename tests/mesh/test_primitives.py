@@ -184,6 +184,8 @@ def test_primitive_passes_parameters() -> None:
     [
         ("icosphere", {"subdivisions": 7}, r"subdivisions must be in 0\.\.6, got 7"),
         ("icosphere", {"subdivisions": 2.0}, r"subdivisions must be an integer in 0\.\.6"),
+        ("icosphere", {"subdivisions": -1}, r"subdivisions must be in 0\.\.6, got -1"),
+        ("ellipsoid", {"subdivisions": -3}, r"subdivisions must be in 0\.\.6, got -3"),
         ("icosphere", {"radius_m": 0.0}, r"radius_m must be > 0"),
         ("icosphere", {"radius_m": -1.0}, r"radius_m must be > 0"),
         ("icosphere", {"radius_m": math.nan}, r"radius_m must be a finite number > 0"),

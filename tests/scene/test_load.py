@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from cavity_env.mesh import PRIMITIVES
@@ -254,3 +255,157 @@ def test_primitive_choices_match_the_mesh_layer() -> None:
     """The schema's Literal of primitives is exactly the mesh layer's registry."""
     hint = typing.get_type_hints(MeshSpec)["primitive"]
     assert set(typing.get_args(hint)) == set(PRIMITIVES)
+
+
+DIRECTION_KEYS = (
+    ("support", "direction"),
+    ("probes", "region_direction"),
+    ("press", "direction"),
+    ("press", "patch_direction"),
+)
+
+
+@pytest.mark.parametrize(("table", "key"), DIRECTION_KEYS)
+@pytest.mark.parametrize(
+    ("given", "unit"),
+    [
+        ([0.0, 0.0, -1e200], (0.0, 0.0, -1.0)),
+        ([1e-300, 0.0, 0.0], (1.0, 0.0, 0.0)),
+        ([0, 3, 4], (0, 0.6, 0.8)),
+    ],
+)
+def test_directions_of_any_finite_length_load_as_unit_vectors(
+    table: str, key: str, given: list[float], unit: tuple[float, ...]
+) -> None:
+    """1e200 overflowed the norm, 1e-300 was refused as zero: both are directions, stored as unit vectors."""
+    scene = load_scene("press_sphere", {f"{table}.{key}": given})
+    assert getattr(getattr(scene, table), key) == pytest.approx(unit, abs=1e-15)
+
+
+def test_fixed_probe_directions_load_as_unit_vectors() -> None:
+    scene = load_scene(
+        "sphere",
+        {"probes.placement": "fixed", "probes.directions": [[0.0, 0.0, 1e200], [1e-300, 0.0, 1e-300]]},
+    )
+    assert scene.probes.directions[0] == (0.0, 0.0, 1.0)
+    assert scene.probes.directions[1] == pytest.approx((0.5**0.5, 0.0, 0.5**0.5))
+
+
+def test_a_zero_direction_set_by_an_override_blames_it(refused: Callable[..., str]) -> None:
+    refused(
+        "",
+        "[press] patch_direction = [0.0, 0.0, 0.0]: must be a non-zero vector",
+        "(set by the override 'press.patch_direction' = [0.0, 0.0, 0.0])",
+        overrides={"press.patch_direction": [0.0, 0.0, 0.0]},
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "parts"),
+    [
+        ("[goal]\nsettle_time_s = 1e300\n", ("[goal] settle_time_s = 1e+300", "out of range", "<= 10000")),
+        (
+            "[goal]\nsettle_time_s = 5000.0\n",
+            ("[goal] settle_time_s = 5000.0", "1e+07 physics steps", "allowed: <= 1000000 steps", "<= 500 s"),
+        ),
+        (
+            "[simulation]\ndt_s = 1e-300\n",
+            ("[goal] settle_time_s = 1.0", "needs 1e+300 physics steps", "allowed: <= 1000000 steps"),
+        ),
+        ("[press]\nduration_s = 1e300\n", ("[press] duration_s = 1e+300", "out of range")),
+        (
+            "[simulation]\ndt_s = 1e-5\n[goal]\nsettle_time_s = 1e-3\n[press]\nduration_s = 5000.0\n",
+            ("[press] duration_s = 5000.0", "5e+08 physics steps", "allowed: <= 100000000 steps"),
+        ),
+        (
+            "[press]\nrecord_every_s = 1e-9\n",
+            ("[press] record_every_s = 1e-09", "6e+09 samples", "allowed: <= 1000000 samples"),
+        ),
+    ],
+)
+def test_step_counts_are_bounded_at_load(
+    refused: Callable[..., str], text: str, parts: tuple[str, ...]
+) -> None:
+    """settle_time_s / dt_s overflowed an integer in the env; now the key and the allowed range are named."""
+    refused(text, *parts)
+
+
+@pytest.mark.parametrize(
+    ("text", "parts"),
+    [
+        (
+            "[reward]\ngoal_distance_weight = 1e7\n",
+            ("[reward] goal_distance_weight = 10000000.0", "<= 1e+06"),
+        ),
+        ("[reward]\neffort_weight = 1e300\n", ("[reward] effort_weight", "allowed: >= 0 and <= 1e+06")),
+        ("[reward]\nsuccess_bonus = 2e6\n", ("[reward] success_bonus", "<= 1e+06")),
+        ("[goal]\nsuccess_threshold_m = 1e-300\n", ("[goal] success_threshold_m = 1e-300", ">= 1e-09")),
+        ("[goal]\nsuccess_threshold_m = 5e-324\n", ("[goal] success_threshold_m = 5e-324", "out of range")),
+    ],
+)
+def test_reward_weights_and_threshold_are_bounded(
+    refused: Callable[..., str], text: str, parts: tuple[str, ...]
+) -> None:
+    """A subnormal threshold divided rewards to inf; weights are bounded so rewards stay finite."""
+    refused(text, *parts)
+
+
+def test_integrator_option_of_the_wrong_type_names_its_key(refused: Callable[..., str]) -> None:
+    """rtol = "x" failed inside the integrator with a TypeError that named no key."""
+    text = '[simulation]\nintegrator = "adaptive_rk"\n[simulation.options]\nrtol = "x"\n'
+    refused(text, "[simulation.options] rtol = 'x': must be a number")
+    text = '[simulation]\nintegrator = "implicit_euler"\n[simulation.options]\nmax_iter = 2.5\n'
+    refused(text, "[simulation.options] max_iter = 2.5: must be an integer")
+    text = '[simulation]\nintegrator = "adaptive_rk"\n[simulation.options]\nrtol = -1.0\n'
+    refused(text, "[simulation.options]", "rtol = -1.0 is out of range")
+    refused(
+        '[simulation]\nintegrator = "adaptive_rk"\n',
+        "[simulation.options] rtol = True: must be a number",
+        "(set by the override 'simulation.options.rtol' = True)",
+        overrides={"simulation.options.rtol": True},
+    )
+
+
+def test_integrator_options_are_stored_as_their_types() -> None:
+    scene = load_scene(
+        "sphere", {"simulation.integrator": "adaptive_rk", "simulation.options.rtol": np.float32(1e-4)}
+    )
+    assert type(scene.simulation.options["rtol"]) is float
+
+
+@pytest.mark.parametrize("name", ["../x", "a/b", "..", "", "with space", "x" * 65, "caf\u00e9", "/abs"])
+def test_scene_name_is_a_safe_identifier(refused: Callable[..., str], name: str) -> None:
+    """The name names output files: '../x' wrote outside --out; now only letters, digits, _ and -."""
+    refused(f"name = {name!r}\n", f"name = {name!r}: not allowed", "[A-Za-z0-9_-]{1,64}")
+
+
+def test_unknown_mesh_params_are_refused_with_a_mesh_file_too(refused: Callable[..., str]) -> None:
+    """They were silently ignored when [mesh] file was set."""
+    refused(
+        '[mesh]\nfile = "organ.obj"\n[mesh.params]\nradius = 0.05\n',
+        "[mesh.params] unknown key(s) radius",
+        "a mesh file ([mesh] file = 'organ.obj') takes none",
+    )
+
+
+def test_all_defaults_load_and_build() -> None:
+    """parse_scene({}) is a valid scene: the default patch radius was below the default mesh's minimum."""
+    from cavity_env.envs.task import Task
+    from cavity_env.scene import build_scene
+
+    built = build_scene(parse_scene({}))
+    Task.from_built(built)  # the env's own checks (patch radius, markers, probe region) pass
+
+
+def test_a_scene_file_of_only_a_name_makes_an_env(scene_file: Callable[..., Path]) -> None:
+    import gymnasium as gym
+
+    import cavity_env  # noqa: F401  (registers CavityReach-v0)
+
+    env = gym.make("CavityReach-v0", scenario=str(scene_file('name = "x"\n')))
+    try:
+        obs, _ = env.reset(seed=0)
+        obs, reward, *_ = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and all(np.isfinite(v).all() for v in obs.values())
+    finally:
+        env.close()

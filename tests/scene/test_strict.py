@@ -1,4 +1,4 @@
-"""Strict TOML -> dataclasses: each type, range and key error names file, table, key, value, allowed."""
+"""The strict loader: each type, range and key error names file, table, key, value, allowed; --set pairs."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import math
 from collections.abc import Callable
 from typing import Any, get_type_hints
 
+import numpy as np
 import pytest
 
 from cavity_env.physics.model import Terms
@@ -23,7 +24,19 @@ from cavity_env.scene import (
     SimulationSpec,
     SupportSpec,
 )
-from cavity_env.scene.schema import apply_overrides, describe_range, field_docs, from_dict
+from cavity_env.scene.strict import (
+    StrictError,
+    apply_overrides,
+    convert,
+    describe_range,
+    field_docs,
+    from_dict,
+    key_hint,
+    parse_set_value,
+    parse_sets,
+    spec,
+    validate_fields,
+)
 
 SPECS: tuple[type, ...] = (
     MeshSpec,
@@ -199,7 +212,7 @@ def test_every_range_bound_is_enforced_exactly(cls: type, name: str, kind: str, 
     at = int(bound) if is_int else float(bound)
 
     def load(value: float) -> Any:
-        return from_dict(cls, {name: value}, source="<test>", table="t")
+        return from_dict(cls, {name: value}, source="<test>", table="t", error=SceneError)
 
     with pytest.raises(SceneError, match=rf"\[t\] {name} = .*out of range; allowed: "):
         load(int(past) if is_int else past)
@@ -300,11 +313,165 @@ def test_apply_overrides_sets_dotted_keys_without_touching_the_input() -> None:
 @pytest.mark.parametrize("dotted", ["material..ks", ".ks", "material.", ""])
 def test_apply_overrides_refuses_malformed_keys(dotted: str) -> None:
     """An empty part is a typo, never a key."""
-    with pytest.raises(SceneError, match=r"src: override .*not a dotted key like 'material.ks'"):
+    with pytest.raises(StrictError, match=r"src: override .*not a dotted key like 'material.ks'"):
         apply_overrides({}, {dotted: 1.0}, source="src")
 
 
 def test_apply_overrides_refuses_to_descend_into_a_value() -> None:
     """'material.ks.x' would turn a number into a table."""
-    with pytest.raises(SceneError, match=r"src: override 'material.ks.x': 'ks' is a value, not a table"):
+    with pytest.raises(StrictError, match=r"src: override 'material.ks.x': 'ks' is a value, not a table"):
         apply_overrides({"material": {"ks": 50.0}}, {"material.ks.x": 1.0}, source="src")
+
+
+def test_describe_range_writes_every_digit_of_an_inexact_bound() -> None:
+    """``:g`` would print 2147483647 as 2.14748e+09, a bound the value may not reach."""
+    assert describe_range({"ge": 0, "le": 2**31 - 1}) == ">= 0 and <= 2147483647"
+    assert describe_range({"le": 1_000_000}) == "<= 1e+06"
+    assert describe_range({"pattern": "[a-z]+"}) == "text matching [a-z]+"
+
+
+@pytest.mark.parametrize(
+    ("value", "hint", "expected"),
+    [
+        (np.float32(80), float, 80.0),
+        (np.float64(0.5), float, 0.5),
+        (np.int64(3), float, 3.0),
+        (np.int64(3), int, 3),
+        (np.uint8(7), int, 7),
+        (np.bool_(True), bool, True),
+        (np.str_("rk4"), str, "rk4"),
+        (np.array([0.0, 0.0, 1.0]), tuple[float, float, float], (0.0, 0.0, 1.0)),
+        (np.array([1, 2]), tuple[int, ...], (1, 2)),
+    ],
+)
+def test_numpy_scalars_and_arrays_are_accepted(value: Any, hint: Any, expected: Any) -> None:
+    """A NumPy scalar is the number it holds (it was refused as "must be a number"); stored as Python's."""
+    got = convert(value, hint, {"ge": 0}, "<t>: x")
+    assert got == expected and type(got) is type(expected)
+    if isinstance(got, tuple):
+        assert all(type(g) is type(e) for g, e in zip(got, expected, strict=True))
+
+
+@pytest.mark.parametrize(
+    ("value", "hint", "message"),
+    [
+        (np.bool_(True), float, "must be a number"),
+        (np.bool_(False), int, "must be an integer"),
+        (True, float, "must be a number"),
+        (np.float64(2.5), int, "must be an integer"),
+        (np.float32("nan"), float, "must be a finite number"),
+        (np.int64(-1), int, "out of range; allowed: >= 0"),
+        (np.float64(1.0), bool, "must be true or false"),
+    ],
+)
+def test_numpy_bools_are_not_numbers(value: Any, hint: Any, message: str) -> None:
+    """Bools stay refused as numbers, whichever library made them; ranges apply to NumPy values too."""
+    with pytest.raises(StrictError, match=message):
+        convert(value, hint, {"ge": 0}, "<t>: x")
+
+
+def test_numpy_scalar_overrides_reach_the_scene() -> None:
+    """np.float32(80) for ks and np.int64(3) for substeps, as a sweep script would pass them."""
+    from cavity_env.scene import load_scene
+
+    scene = load_scene("sphere", {"material.ks": np.float32(80), "simulation.substeps": np.int64(3)})
+    assert scene.material.ks == 80.0 and type(scene.material.ks) is float
+    assert scene.simulation.substeps == 3 and type(scene.simulation.substeps) is int
+
+
+def test_a_huge_integer_is_out_of_range_not_an_overflow() -> None:
+    """math.isfinite(10**400) raises OverflowError; a Python int is finite and compared exactly."""
+    with pytest.raises(
+        StrictError, match=r"\[simulation\] substeps = 1000.*out of range; allowed: >= 1 and <= 100000"
+    ):
+        from_dict(SimulationSpec, {"substeps": 10**400}, source="<t>", table="simulation")
+
+
+def test_unknown_key_suggests_the_close_one(refused: Callable[..., str]) -> None:
+    refused("[material]\nkss = 1.0\n", "unknown key(s) kss (did you mean ks?)")
+
+
+def test_a_text_pattern_is_enforced() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Named:
+        name: str = spec("a", doc="A name.", pattern="[a-z]+")
+
+    assert from_dict(Named, {"name": "abc"}, source="<t>").name == "abc"
+    with pytest.raises(
+        StrictError, match=r"<t>: name = 'a/b': not allowed; allowed: text matching \[a-z\]\+"
+    ):
+        from_dict(Named, {"name": "a/b"}, source="<t>")
+
+
+def test_validate_fields_checks_and_normalises_an_instance() -> None:
+    """For __post_init__: a config built in code is refused like a file, and stored as its field types."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Config:
+        rate: float = spec(0.5, doc="A rate.", ge=0.0, le=1.0)
+        widths: tuple[int, ...] = spec((8,), doc="Widths.", ge=1)
+
+        def __post_init__(self) -> None:
+            validate_fields(self, source="Config")
+
+    config = Config(rate=1, widths=[4, 2])  # type: ignore[arg-type]
+    assert config.rate == 1.0 and type(config.rate) is float and config.widths == (4, 2)
+    with pytest.raises(StrictError, match=r"^Config: rate = 2.0: out of range; allowed: >= 0 and <= 1$"):
+        Config(rate=2.0)
+    with pytest.raises(StrictError, match=r"Config: widths\[1\] = 0: out of range"):
+        Config(widths=(4, 0))
+
+
+def test_errors_carry_the_dotted_keys_at_fault() -> None:
+    """So the scene loader blames an override only when it set the key (no guessing from the words)."""
+    with pytest.raises(StrictError) as info:
+        from_dict(Scene, {"material": {"ks": -1.0}}, source="<t>")
+    assert info.value.keys == ("material.ks",)
+    with pytest.raises(StrictError) as info:
+        from_dict(Scene, {"material": {"kss": 1.0, "kdd": 2.0}}, source="<t>")
+    assert info.value.keys == ("material.kdd", "material.kss")
+
+
+def test_key_hint_walks_dotted_keys() -> None:
+    assert key_hint(Scene, "material.ks") is float
+    assert key_hint(Scene, "name") is str
+    assert key_hint(Scene, "mesh.params.radius_m") is None  # a free-form table
+    assert key_hint(Scene, "nothing.here") is None
+
+
+@pytest.mark.parametrize(
+    ("text", "hint", "value"),
+    [
+        ("1e-3", float, 1e-3),
+        ("true", bool, True),
+        ("[0, 0, 1]", None, [0, 0, 1]),
+        ("rk4", None, "rk4"),  # not a TOML value: the bare word, for the loader to judge by key
+        ('"rk4"', str, "rk4"),
+        ("1.0", str, "1.0"),  # a text field takes the text as it is
+        ("a/b", str, "a/b"),
+        ("[1, 2", None, "[1, 2"),
+    ],
+)
+def test_parse_set_value(text: str, hint: Any, value: Any) -> None:
+    assert parse_set_value(text, hint) == value
+
+
+def test_parse_sets_is_typed_by_the_target_and_refuses_malformed_pairs() -> None:
+    sets = parse_sets(
+        ["material.ks=80", "name = 123", " simulation.integrator=rk4", "press.force_n=1e-1"], Scene
+    )
+    assert sets == {"material.ks": 80, "name": "123", "simulation.integrator": "rk4", "press.force_n": 0.1}
+    for bad in ("material.ks", "=3", ""):
+        with pytest.raises(StrictError, match=r"^--set .*: expected KEY=VALUE"):
+            parse_sets([bad], Scene)
+
+
+def test_the_old_schema_module_still_re_exports() -> None:
+    """Code that imports the loader under its old name keeps working, raising SceneError as before."""
+    from cavity_env.scene import schema
+
+    assert schema.spec is spec and schema.field_docs is field_docs
+    with pytest.raises(SceneError, match=r"\[material\] ks = -1.0"):
+        schema.from_dict(Scene, {"material": {"ks": -1.0}}, source="<t>")
+    with pytest.raises(SceneError, match="is a value, not a table"):
+        schema.apply_overrides({"a": 1}, {"a.b": 2}, source="<t>")
