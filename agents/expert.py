@@ -87,6 +87,8 @@ class Expert:
         """Most simulate-and-correct rounds after the first linear solve."""
         self.tolerance_m = float(tolerance_fraction) * task.scene.goal.success_threshold_m
         """Planner stops once the simulated settled error is below this, m."""
+        self._planning_simulator = task.built.simulator(task.geometry, substeps=task.settle_steps)
+        """The scene's physics on the float64 twin, one advance = one goal settling (plans in float64)."""
 
     # -- the physics the expert knows: the scene's own settling of held probe forces --------------
     def _frames_weights(self, sites: IntArray) -> tuple[FloatArray, FloatArray]:
@@ -102,11 +104,8 @@ class Expert:
         task = self.task
         w = np.broadcast_to(weights, (forces.shape[0], *weights.shape[1:]))
         f_ext = physics_probes.vertex_forces(w, forces)
-        scene = task.scene
-        settled = goals.settle(
-            task.geometry, scene.simulation, f_ext, task.settle_steps, scene.source, task.model
-        )
-        return T.achieved_goal(task, settled)
+        settled = goals.settle(self._planning_simulator, f_ext, task.scene.source, task.model)
+        return task.achieved_goal(settled)
 
     def sensitivity(self, frames: FloatArray, weights: FloatArray) -> FloatArray:
         """Marker response per newton along each probe axis at rest, (3 M, K * 3): column k*3+c, axis c.
@@ -168,7 +167,7 @@ class Expert:
             action = self.solve(sens, desired - reached_i + sens @ forces_i)
             forces = probes.action_to_forces(task.scene.probes, frames, action[None, :])
             reached = self.settled_response(forces, weights)[0]
-            error = float(T.goal_error_m(task, reached, desired))
+            error = float(task.goal_error_m(reached, desired))
             if error < best_error:
                 best_action, best_error = action, error
             if error < self.tolerance_m:

@@ -1,12 +1,14 @@
 """Envs layer: the reach task's batched core, the Gymnasium env, the native vector env, rendering (lazily)."""
 
-from cavity_env.envs.core import Batch, check_action, new_batch, reset, step_batch
-from cavity_env.envs.reach import CavityReachEnv, load_task, make_reach_env
+from cavity_env.envs.core import Batch, new_batch, reset, step_batch
+from cavity_env.envs.reach import CavityReachEnv, make_reach_env
 from cavity_env.envs.task import (
     REWARD_TERMS,
+    Episodes,
+    Evaluation,
     Task,
     action_space,
-    compute_reward,
+    load_task,
     observation_layout,
     observation_space,
 )
@@ -17,11 +19,11 @@ __all__ = [
     "Batch",
     "CavityReachEnv",
     "CavityReachVectorEnv",
+    "Episodes",
+    "Evaluation",
     "StepArrays",
     "Task",
     "action_space",
-    "check_action",
-    "compute_reward",
     "load_task",
     "make_reach_env",
     "new_batch",

@@ -1,14 +1,16 @@
-"""The batched functional core of the reach task: reset and step B environments at once.
+"""The batched core of the reach task: reset and step B environments at once.
 
-One implementation of the whole task - probe sites, goal sampling, action checks, the physics
-step, observation, reward terms, termination - over a :class:`Batch` of B envs that share one
-:class:`~cavity_env.envs.task.Task`. :class:`~cavity_env.envs.reach.CavityReachEnv` is B = 1 of
-it; the native vector env runs it at B = num_envs. Randomness comes only from the generators the
-caller hands in, one per env, so env ``b`` of a batch sees exactly what a single env with the same
-generator sees.
+A :class:`Batch` is the mutable state of B envs that share one :class:`~cavity_env.envs.task.Task`.
+:func:`reset` asks the task for new episodes; :func:`step_batch` turns actions into probe forces,
+advances the physics once for the whole batch (the task's :class:`~cavity_env.physics.Simulator`),
+inspects the new state, commits it, and asks the task once for the step's reward, success, hold and
+termination (:meth:`~cavity_env.envs.task.Task.evaluate`). :class:`~cavity_env.envs.reach.CavityReachEnv`
+is B = 1 of it; the native vector env runs it at B = num_envs. Randomness comes only from the
+generators the caller hands in, one per env, so env ``b`` of a batch sees exactly what a single env
+with the same generator sees.
 
 The guard's verdict and the reported shape error and volume ratio come from one compiled pass over
-the new state (:func:`cavity_env.physics.state_summary`), not from separate NumPy gathers.
+the new state (:meth:`cavity_env.physics.Simulator.inspect`), not from separate NumPy gathers.
 
 Divergence is an outcome: a step whose new state the guard flags (or whose observation would be
 non-finite or out of bounds) is not committed. That env keeps its last finite state and
@@ -24,10 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
 from cavity_env.envs.task import BoolArray, Task
-from cavity_env.physics import StateSummary, state_summary, step
+from cavity_env.physics import Control, Inspection
 from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import FloatArray, IntArray, State
 
@@ -70,7 +71,7 @@ class Batch:
     achieved: NDArray[np.float32]
     """Last finite scaled marker displacements, (B, 3 M), float32."""
     shape_error: FloatArray
-    """Shape error of the last finite state, (B,) (see :class:`~cavity_env.physics.StateSummary`)."""
+    """Shape error of the last finite state, (B,) (see :class:`~cavity_env.physics.Inspection`)."""
     volume_ratio: FloatArray
     """Volume ratio of the last finite state, (B,)."""
     hold: IntArray
@@ -109,44 +110,12 @@ def new_batch(task: Task, size: int) -> Batch:
     return batch
 
 
-def check_action(task: Task, action: Any, batch: int | None = None) -> tuple[FloatArray, BoolArray]:
-    """Validate actions and clip them to [-1, 1]: ``(clipped (B, K * P) float64, clipped_flag (B,))``.
-
-    ``batch=None`` expects one action of shape (K * P,); an int B expects (B, K * P). A wrong shape,
-    a non-numeric dtype or a non-finite element raises ``ValueError`` naming it; nothing is
-    changed, so the next valid step works.
-    """
-    dim = task.action_dim
-    expected = (dim,) if batch is None else (batch, dim)
-    arr = np.asarray(action)
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(
-            f"action: dtype {arr.dtype} is not a real number type; expected float32 (the action space)"
-            " or another float/int type"
-        )
-    if arr.shape != expected:
-        raise ValueError(
-            f"action: shape {arr.shape}, expected {expected} ({task.n_probes} probes x"
-            f" {task.components} components)"
-        )
-    values = arr.astype(np.float64).reshape(-1, dim)
-    bad = ~np.isfinite(values)
-    if bad.any():
-        b, i = (int(j) for j in np.argwhere(bad)[0])
-        where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
-        raise ValueError(
-            f"{where} ({probes.component_name(task.scene.probes, i)}) = {float(values[b, i])}: must be finite"
-        )
-    clipped = np.clip(values, -1.0, 1.0)
-    return clipped, np.any(clipped != values, axis=1)
-
-
 def _commit(
     task: Task,
     batch: Batch,
     ok: BoolArray,
     new: State,
-    summary: StateSummary,
+    inspection: Inspection,
     forces: FloatArray,
     obs: NDArray[np.float32],
 ) -> None:
@@ -154,25 +123,19 @@ def _commit(
     keep their last."""
     if ok.all():  # the common case: take the fresh arrays as they are (no masked copies)
         batch.physics = new
-        batch.shape_error = summary.shape_error
-        batch.volume_ratio = summary.volume_ratio
+        batch.shape_error = inspection.shape_error
+        batch.volume_ratio = inspection.volume_ratio
         batch.forces = forces
         batch.obs = obs
         batch.achieved = obs[:, : task.goal_dim].copy()  # the observation starts with the achieved goal
         return
     batch.physics.x[ok] = new.x[ok]
     batch.physics.v[ok] = new.v[ok]
-    batch.shape_error[ok] = summary.shape_error[ok]
-    batch.volume_ratio[ok] = summary.volume_ratio[ok]
+    batch.shape_error[ok] = inspection.shape_error[ok]
+    batch.volume_ratio[ok] = inspection.volume_ratio[ok]
     batch.forces[ok] = forces[ok]
     batch.obs[ok] = obs[ok]
     batch.achieved[ok] = obs[ok, : task.goal_dim]
-
-
-def summarize(task: Task, state: State) -> StateSummary:
-    """The guard's verdict and the diagnostics of ``state``, on the scene's backend (one pass)."""
-    backend = "numpy" if task.scene.simulation.backend == "numpy" else "auto"
-    return state_summary(task.model, state.x, state.v, backend=backend)
 
 
 def reset(
@@ -191,45 +154,29 @@ def reset(
             key: np.zeros(0, dtype=bool if key in ("is_success", "unstable") else np.float64)
             for key in RESET_INFO_KEYS
         }
-    scene, model = task.scene, task.model
-    rest = task.geometry.rest_positions
-    sites = np.stack([probes.sample_sites(r, task.candidates, rest, scene.probes) for r in rngs])
-    goal_action = np.stack(
-        [goals.sample_goal_action(r, scene.goal, scene.probes, task.components) for r in rngs]
-    )
-    frames = physics_probes.contact_frames(task.normals, sites)
-    weights = physics_probes.patch_weights(task.geometry, sites, scene.probes.patch_radius_m)
-    goal_forces = probes.action_to_forces(scene.probes, frames, goal_action)
-    f_ext = physics_probes.vertex_forces(weights, goal_forces)
-    settled = goals.settle(task.settle_model, scene.simulation, f_ext, task.settle_steps, scene.source, model)
-    desired = T.achieved_goal(task, settled).astype(np.float32)
-    if not T.in_bounds(desired).all():
-        raise RuntimeError(
-            f"{scene.source}: a settled goal exceeds the observation bound {T.OBS_LIMIT:g}; raise [goal]"
-            " displacement_scale_m"
-        )
-
+    episodes = task.sample_episodes(rngs)
+    model = task.model
     rest_state = model.state(idx.size)
     batch.physics.x[idx] = rest_state.x
     batch.physics.v[idx] = rest_state.v
-    batch.sites[idx] = sites
-    batch.frames[idx] = frames
-    batch.weights[idx] = weights
+    batch.sites[idx] = episodes.sites
+    batch.frames[idx] = episodes.frames
+    batch.weights[idx] = episodes.weights
     batch.forces[idx] = 0.0
-    batch.goal_action[idx] = goal_action
-    batch.desired[idx] = desired
+    batch.goal_action[idx] = episodes.goal_action
+    batch.desired[idx] = episodes.desired
     batch.hold[idx] = 0
     batch.unstable[idx] = False
-    at_rest = summarize(task, rest_state)
+    at_rest = task.simulator.inspect(rest_state)
     batch.shape_error[idx] = at_rest.shape_error
     batch.volume_ratio[idx] = at_rest.volume_ratio
-    obs = T.observation(task, rest_state.x, rest_state.v, sites, batch.forces[idx])
+    obs = task.observe(rest_state.x, rest_state.v, episodes.sites, batch.forces[idx])
     batch.obs[idx] = obs.astype(np.float32)
     batch.achieved[idx] = batch.obs[idx, : task.goal_dim]
 
-    err = T.goal_error_m(task, batch.achieved[idx], batch.desired[idx])
+    err = task.goal_error_m(batch.achieved[idx], batch.desired[idx])
     return {
-        "is_success": T.is_success(task, err, np.zeros(idx.size, dtype=bool)),
+        "is_success": task.is_success(err, np.zeros(idx.size, dtype=bool)),
         "goal_error_m": err,
         "shape_error": at_rest.shape_error,
         "volume_ratio": at_rest.volume_ratio,
@@ -238,50 +185,36 @@ def reset(
 
 
 def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray) -> dict[str, NDArray[Any]]:
-    """Advance every env one control period under checked actions (B, K * P) from :func:`check_action`.
+    """Advance every env one control period under checked actions (B, K * P) from
+    :meth:`Task.check_action <cavity_env.envs.task.Task.check_action>`.
 
     Returns ``reward`` (B,), ``terminated`` (B,) and the :data:`INFO_KEYS` arrays. Observations are
     in ``batch.obs``, ``batch.achieved`` and ``batch.desired`` afterwards.
     """
-    scene, model, sim = task.scene, task.model, task.scene.simulation
-    forces = probes.action_to_forces(scene.probes, batch.frames, action)
+    forces = task.probe_forces(batch.frames, action)
     f_ext = physics_probes.vertex_forces(batch.weights, forces)
     with np.errstate(all="ignore"):  # a diverging state overflows on purpose; the guard decides
-        new = step(
-            model,
-            batch.physics,
-            f_ext,
-            sim.dt_s,
-            substeps=sim.substeps,
-            integrator=sim.integrator,
-            backend=sim.backend,
-            options=sim.options,
-        )
-        obs = T.observation(task, new.x, new.v, batch.sites, forces)
-        summary = summarize(task, new)
-        bad = summary.unstable | ~T.in_bounds(obs)
+        new = task.simulator.advance(batch.physics, Control(f_ext))
+        obs = task.observe(new.x, new.v, batch.sites, forces)
+        inspection = task.simulator.inspect(new)
+        bad = inspection.unstable | ~T.in_bounds(obs)
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
-    _commit(task, batch, ~bad, new, summary, forces, obs32)
+    _commit(task, batch, ~bad, new, inspection, forces, obs32)
     batch.unstable |= bad
 
-    err = T.goal_error_m(task, batch.achieved, batch.desired)
-    effort_value = T.effort(task, forces)
-    terms = T.reward_terms(task, err, effort_value, bad)
-    success = T.is_success(task, err, bad)
-    batch.hold = np.where(success, batch.hold + 1, 0)
-    hold_limit = scene.episode.hold_steps
-    terminated = bad | ((hold_limit > 0) & (batch.hold >= hold_limit))
+    outcome = task.evaluate(batch.achieved, batch.desired, forces, bad, batch.hold)
+    batch.hold = outcome.hold
     out: dict[str, NDArray[Any]] = {
-        "reward": T.total_reward(terms),
-        "terminated": terminated,
-        **{f"reward_{name}": value for name, value in terms.items()},
-        "is_success": success,
-        "goal_error_m": err,
+        "reward": outcome.reward,
+        "terminated": outcome.terminated,
+        **{f"reward_{name}": value for name, value in outcome.terms.items()},
+        "is_success": outcome.success,
+        "goal_error_m": outcome.goal_error_m,
         "shape_error": batch.shape_error.copy(),
         "volume_ratio": batch.volume_ratio.copy(),
         "unstable": bad,
         "action_clipped": np.asarray(clipped, dtype=bool),
-        "action_effort": effort_value,
+        "action_effort": outcome.effort,
         "hold_count": batch.hold.copy(),
     }
     return out

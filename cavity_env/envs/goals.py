@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from cavity_env.physics import state_summary, step
+from cavity_env.physics import Control, Simulator
 from cavity_env.physics.model import FloatArray, IntArray, Model
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import GoalSpec, ProbeSpec, SimulationSpec
@@ -89,42 +89,26 @@ def settle_model(model: Model, geometry: Model, goal: GoalSpec) -> Model:
     return replace(geometry, dtype=goal.settle_dtype)
 
 
-def settle(
-    model: Model,
-    sim: SimulationSpec,
-    f_ext: FloatArray,
-    steps: int,
-    source: str,
-    physics: Model | None = None,
-) -> FloatArray:
-    """Hold the per-vertex forces ``f_ext`` (B, N, 3), N, on the rest state for ``steps`` steps.
+def settle(sim: Simulator, f_ext: FloatArray, source: str, physics: Model | None = None) -> FloatArray:
+    """Hold the per-vertex forces ``f_ext`` (B, N, 3), N, on the rest state for one advance of ``sim``.
 
-    ``model`` is the settling model (:func:`settle_model`) and ``physics`` the env's own (default: the
-    same). Returns the settled positions (B, N, 3), float64, as ``physics``'s rest positions plus the
-    settled displacement, so a float32 settle adds only its round-off, not float32's rounding of the
-    rest shape.
+    ``sim`` is the settling simulator (the settling model, :func:`settle_model`, with the settle step
+    count as its substeps) and ``physics`` the env's own model (default: the same). Returns the settled
+    positions (B, N, 3), float64, as ``physics``'s rest positions plus the settled displacement, so a
+    float32 settle adds only its round-off, not float32's rounding of the rest shape.
 
     A goal whose settling diverges is a scene error (forces too large for the model at this step),
     not an episode outcome: it raises ``RuntimeError`` rather than hand out a non-finite goal.
     """
+    model = sim.model
     physics = model if physics is None else physics
     start = model.state(f_ext.shape[0])
     with np.errstate(all="ignore"):  # divergence is detected by the guard just below
-        settled = step(
-            model,
-            start,
-            f_ext,
-            sim.dt_s,
-            substeps=steps,
-            integrator=sim.integrator,
-            backend=sim.backend,
-            options=sim.options,
-        )
-        backend = "numpy" if sim.backend == "numpy" else "auto"
-        bad = state_summary(model, settled.x, settled.v, backend=backend).unstable
+        settled = sim.advance(start, Control(f_ext))
+        bad = sim.inspect(settled).unstable
     if bad.any():
         raise RuntimeError(
-            f"{source}: goal sampling diverged: holding an admissible probe force for {steps} steps of"
+            f"{source}: goal sampling diverged: holding an admissible probe force for {sim.substeps} steps of"
             f" dt_s = {sim.dt_s:g} s made the simulation unstable; lower [probes] max_force_n,"
             " [goal] force_fraction_range or [simulation] dt_s"
         )

@@ -1,10 +1,9 @@
-"""``CavityReach-v0``: the single Gymnasium env, a B = 1 adapter over :mod:`cavity_env.envs.core`."""
+"""``CavityReach-v0``: the single Gymnasium env, a B = 1 adapter over the task and its batch core."""
 
 from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Mapping
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -13,22 +12,11 @@ from gymnasium.wrappers import TimeLimit
 
 from cavity_env.envs import core
 from cavity_env.envs import task as T
-from cavity_env.envs.task import Task
-from cavity_env.scene import DEFAULT_SCENARIO, Scene, build_scene, load_scene
+from cavity_env.envs.task import load_task
+from cavity_env.scene import DEFAULT_SCENARIO, Scene
 
 ObsDict = dict[str, Any]
 """An observation: ``observation``, ``achieved_goal``, ``desired_goal`` float32 vectors."""
-
-
-def load_task(scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None) -> Task:
-    """Load (name, path or :class:`Scene`), override, validate and build a scene into a :class:`Task`."""
-    if isinstance(scenario, Scene):
-        if overrides:
-            raise ValueError("overrides apply to a scene name or path, not to a Scene object")
-        scene = scenario
-    else:
-        scene = load_scene(scenario, overrides)
-    return Task.from_built(build_scene(scene))
 
 
 def display_available() -> bool:
@@ -158,7 +146,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[ObsDict, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply probe forces for one control period; returns (obs, reward, terminated, truncated, info)."""
-        clipped, flag = core.check_action(self.task, action)
+        clipped, flag = self.task.check_action(action)
         out = core.step_batch(self.task, self._batch, clipped, flag)
         info = {key: out[key][0].item() for key in core.INFO_KEYS}
         if self.render_mode == "human":
@@ -167,7 +155,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Reward of goal vectors (..., 3 M) with ``info`` (a dict or array of dicts); vectorised for HER."""
-        return T.compute_reward(self.task, achieved_goal, desired_goal, info)
+        return self.task.compute_reward(achieved_goal, desired_goal, info)
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         """An RGB frame (H, W, 3) uint8 in ``rgb_array`` mode; draws into a window in ``human`` mode."""

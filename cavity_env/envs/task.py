@@ -1,8 +1,11 @@
-"""The reach task: constants of a scene, the observation layout, named reward terms, success.
+"""The reach task: one object that owns its episodes, observation, reward terms, success and ending.
 
-:class:`Task` holds what one scene fixes for every episode and every env of a batch (model,
-markers, probe candidates, scales). The functions below are the task's logic, written once over
-batches ``(B, ...)``; the single env runs them at B = 1, the vector env at B = num_envs.
+:class:`Task` holds what one scene fixes for every episode and every env of a batch (model and its
+simulators, markers, probe candidates, scales) and the task's logic, written once over batches
+``(B, ...)``: :meth:`Task.sample_episodes` (probe sites and a reachable goal per env),
+:meth:`Task.observe`, :meth:`Task.probe_forces` and :meth:`Task.evaluate` (reward terms, success,
+hold and termination, computed once per step). The batch core (:mod:`cavity_env.envs.core`) runs
+the physics and calls these; the single env runs it at B = 1, the vector env at B = num_envs.
 
 Scaling (all observations order 1, float32):
 
@@ -16,6 +19,7 @@ Scaling (all observations order 1, float32):
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -25,9 +29,10 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from cavity_env.envs import goals, probes
+from cavity_env.physics import Simulator
 from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import FloatArray, IntArray, Model
-from cavity_env.scene import BuiltScene, Scene, build_model
+from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
 from cavity_env.scene.spec import RewardSpec
 
 OBS_LIMIT = 1.0e6
@@ -38,6 +43,42 @@ REWARD_TERMS = ("goal_distance", "effort", "success", "unstable")
 """Names of the reward terms, in the order they are summed; ``info["reward_<name>"]`` holds each."""
 
 BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """What :meth:`Task.sample_episodes` draws for a set of envs, each array with that env axis first."""
+
+    sites: IntArray
+    """Probe site vertices, (E, K), int64."""
+    frames: FloatArray
+    """Contact frames (n, t1, t2) of the sites, (E, K, 3, 3)."""
+    weights: FloatArray
+    """Force share of every vertex for each probe, (E, K, N); rows sum to 1."""
+    goal_action: FloatArray
+    """The admissible action that produced each goal, (E, K * P)."""
+    desired: NDArray[np.float32]
+    """Scaled goal marker displacements, (E, 3 M), float32."""
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """:meth:`Task.evaluate` of one step for B envs, each (B,)."""
+
+    terms: dict[str, FloatArray]
+    """The weighted reward terms by name (:data:`REWARD_TERMS`)."""
+    reward: FloatArray
+    """Their sum, float64."""
+    success: BoolArray
+    """Goal reached on a step that did not diverge."""
+    goal_error_m: FloatArray
+    """RMS marker error, m."""
+    effort: FloatArray
+    """Unweighted effort ``mean_k (|F_k| / max_force_n)^2``."""
+    hold: IntArray
+    """Consecutive successful steps including this one, int64."""
+    terminated: BoolArray
+    """Diverged, or held success for ``[episode] hold_steps`` steps."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +107,10 @@ class Task:
     geometry comes from it (markers, probe candidates and sites, normals, patch weights, observed site
     positions, the length scale), so ``[simulation] dtype`` changes the precision of the physics and
     not which episodes a seed draws."""
+    simulator: Simulator
+    """The scene's physics: one advance is one control period."""
+    settle_simulator: Simulator
+    """Goal settling: :attr:`settle_model` advanced :attr:`settle_steps` steps in one call."""
 
     @classmethod
     def from_built(cls, built: BuiltScene) -> Task:
@@ -78,17 +123,34 @@ class Task:
         probes.check_patch_radius(geometry, scene.probes, scene.source)
         centroid = geometry.rest_positions.mean(axis=0)
         scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
+        settle_model = goals.settle_model(model, geometry, scene.goal)
+        settle_steps = goals.settle_steps(scene.goal, scene.simulation)
         return cls(
             built=built,
             markers=goals.marker_vertices(geometry, scene.goal, scene.source),
             candidates=probes.site_candidates(geometry, scene.probes, scene.source),
             normals=physics_probes.rest_normals(geometry),
             length_scale_m=float(scale),
-            settle_steps=goals.settle_steps(scene.goal, scene.simulation),
-            settle_model=goals.settle_model(model, geometry, scene.goal),
+            settle_steps=settle_steps,
+            settle_model=settle_model,
             site_positions=(geometry.rest_positions - centroid) / geometry.bounding_radius,
             geometry=geometry,
+            simulator=built.simulator(),
+            settle_simulator=built.simulator(settle_model, substeps=settle_steps),
         )
+
+    @classmethod
+    def load(
+        cls, scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None
+    ) -> Task:
+        """Load (name, path or :class:`Scene`), override, validate and build a scene into a task."""
+        if isinstance(scenario, Scene):
+            if overrides:
+                raise ValueError("overrides apply to a scene name or path, not to a Scene object")
+            scene = scenario
+        else:
+            scene = load_scene(scenario, overrides)
+        return cls.from_built(build_scene(scene))
 
     @property
     def scene(self) -> Scene:
@@ -135,6 +197,170 @@ class Task:
         """Factor turning a velocity (m/s) into length-scale units per control period."""
         return self.scene.simulation.control_dt_s / self.length_scale_m
 
+    # -- episodes -------------------------------------------------------------------------------
+    def sample_episodes(self, rngs: Sequence[np.random.Generator]) -> Episodes:
+        """Probe sites, then an admissible goal action, per env (``rngs[i]`` for env i, in that order);
+        then every goal settles in one batched simulation of the scene's own physics."""
+        scene = self.scene
+        rest = self.geometry.rest_positions
+        sites = np.stack([probes.sample_sites(r, self.candidates, rest, scene.probes) for r in rngs])
+        goal_action = np.stack(
+            [goals.sample_goal_action(r, scene.goal, scene.probes, self.components) for r in rngs]
+        )
+        frames = physics_probes.contact_frames(self.normals, sites)
+        weights = physics_probes.patch_weights(self.geometry, sites, scene.probes.patch_radius_m)
+        f_ext = physics_probes.vertex_forces(weights, self.probe_forces(frames, goal_action))
+        settled = goals.settle(self.settle_simulator, f_ext, scene.source, self.model)
+        desired = self.achieved_goal(settled).astype(np.float32)
+        if not in_bounds(desired).all():
+            raise RuntimeError(
+                f"{scene.source}: a settled goal exceeds the observation bound {OBS_LIMIT:g}; raise [goal]"
+                " displacement_scale_m"
+            )
+        return Episodes(sites=sites, frames=frames, weights=weights, goal_action=goal_action, desired=desired)
+
+    # -- actions ---------------------------------------------------------------------------------
+    def check_action(self, action: Any, batch: int | None = None) -> tuple[FloatArray, BoolArray]:
+        """Validate actions and clip them to [-1, 1]: ``(clipped (B, K * P) float64, clipped_flag (B,))``.
+
+        ``batch=None`` expects one action of shape (K * P,); an int B expects (B, K * P). A wrong shape,
+        a non-numeric dtype or a non-finite element raises ``ValueError`` naming it; nothing is
+        changed, so the next valid step works.
+        """
+        dim = self.action_dim
+        expected = (dim,) if batch is None else (batch, dim)
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(
+                f"action: dtype {arr.dtype} is not a real number type; expected float32 (the action space)"
+                " or another float/int type"
+            )
+        if arr.shape != expected:
+            raise ValueError(
+                f"action: shape {arr.shape}, expected {expected} ({self.n_probes} probes x"
+                f" {self.components} components)"
+            )
+        values = arr.astype(np.float64).reshape(-1, dim)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            b, i = (int(j) for j in np.argwhere(bad)[0])
+            where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
+            raise ValueError(
+                f"{where} ({probes.component_name(self.scene.probes, i)}) = {float(values[b, i])}: must be"
+                " finite"
+            )
+        clipped = np.clip(values, -1.0, 1.0)
+        return clipped, np.any(clipped != values, axis=1)
+
+    def probe_forces(self, frames: FloatArray, action: FloatArray) -> FloatArray:
+        """Probe forces in the world frame, (B, K, 3), N, from clipped actions (B, K * P)."""
+        return probes.action_to_forces(self.scene.probes, frames, action)
+
+    # -- observation -----------------------------------------------------------------------------
+    def achieved_goal(self, x: FloatArray) -> FloatArray:
+        """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""
+        d = x[:, self.markers] - self.model.rest_positions[self.markers]
+        return d.reshape(x.shape[0], -1) / self.length_scale_m
+
+    def observe(self, x: FloatArray, v: FloatArray, sites: IntArray, forces: FloatArray) -> FloatArray:
+        """The flat ``observation`` vectors, (B, 6 M + 9 K), float64 (cast to float32 by the caller).
+
+        ``x``, ``v``: positions and velocities (B, N, 3); ``sites`` (B, K); ``forces`` (B, K, 3), N.
+        """
+        b = x.shape[0]
+        parts = [
+            self.achieved_goal(x),
+            v[:, self.markers].reshape(b, -1) * self.velocity_scale,
+            self.site_positions[sites].reshape(b, -1),
+            self.normals[sites].reshape(b, -1),
+            forces.reshape(b, -1) / self.scene.probes.max_force_n,
+        ]
+        return np.concatenate(parts, axis=1)
+
+    # -- reward, success, ending -----------------------------------------------------------------
+    def goal_error_m(self, achieved: Any, desired: Any) -> FloatArray:
+        """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
+        diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
+        per_marker = np.sum(diff.reshape(*diff.shape[:-1], -1, 3) ** 2, axis=-1)
+        return np.sqrt(np.mean(per_marker, axis=-1)) * self.length_scale_m
+
+    def effort(self, forces: FloatArray) -> FloatArray:
+        """Mean over probes of ``(|F_k| / max_force_n)^2``, (B,), from forces (B, K, 3) in N."""
+        f = forces / self.scene.probes.max_force_n
+        return np.mean(np.sum(f * f, axis=-1), axis=-1)
+
+    def is_success(self, error_m: FloatArray, unstable: BoolArray) -> BoolArray:
+        """Success: the RMS marker error is below ``success_threshold_m`` and the step did not diverge."""
+        return (np.asarray(error_m) < self.scene.goal.success_threshold_m) & ~np.asarray(unstable, dtype=bool)
+
+    def reward_terms(
+        self, error_m: FloatArray, effort_value: FloatArray, unstable: BoolArray, success: BoolArray
+    ) -> dict[str, FloatArray]:
+        """The named reward terms, weighted, each (...,) float64; the reward is their sum.
+
+        * ``goal_distance = -goal_distance_weight * error / success_threshold_m``: dense, 1 at the edge
+          of success;
+        * ``effort = -effort_weight * mean_k (|F_k| / max_force_n)^2``;
+        * ``success = success_bonus`` while the goal is reached (``success``, from :meth:`is_success`);
+        * ``unstable = -unstable_penalty`` on the step that diverged (bounded).
+        """
+        w: RewardSpec = self.scene.reward
+        err = np.asarray(error_m, dtype=np.float64)
+        bad = np.asarray(unstable, dtype=bool)
+        return {
+            "goal_distance": -w.goal_distance_weight * err / self.scene.goal.success_threshold_m,
+            "effort": -w.effort_weight * np.asarray(effort_value, dtype=np.float64),
+            "success": w.success_bonus * np.asarray(success, dtype=np.float64),
+            "unstable": -w.unstable_penalty * bad.astype(np.float64),
+        }
+
+    def evaluate(
+        self,
+        achieved: NDArray[np.float32],
+        desired: NDArray[np.float32],
+        forces: FloatArray,
+        unstable: BoolArray,
+        hold: IntArray,
+    ) -> Evaluation:
+        """One step's reward terms, success, hold count and termination, for B envs (once per step).
+
+        ``achieved``/``desired`` (B, 3 M) scaled goals after the step; ``forces`` (B, K, 3) N applied;
+        ``unstable`` (B,) the step diverged; ``hold`` (B,) the consecutive successes before it.
+        """
+        err = self.goal_error_m(achieved, desired)
+        effort_value = self.effort(forces)
+        success = self.is_success(err, unstable)
+        terms = self.reward_terms(err, effort_value, unstable, success)
+        held = np.where(success, hold + 1, 0)
+        hold_limit = self.scene.episode.hold_steps
+        return Evaluation(
+            terms=terms,
+            reward=total_reward(terms),
+            success=success,
+            goal_error_m=err,
+            effort=effort_value,
+            hold=held,
+            terminated=unstable | ((hold_limit > 0) & (held >= hold_limit)),
+        )
+
+    def compute_reward(self, achieved: Any, desired: Any, info: Any) -> FloatArray:
+        """Reward for goal vectors (..., 3 M), vectorised: HER relabels goals and calls this.
+
+        The goal-independent terms come from ``info``: ``action_effort`` and ``unstable``. An info without
+        them (SB3's ``HerReplayBuffer`` passes empty dicts unless ``copy_info_dict=True``) counts as no
+        effort and no divergence, so the relabelled reward is then its goal terms only; pass
+        ``copy_info_dict=True`` for the exact step reward.
+        """
+        err = self.goal_error_m(achieved, desired)
+        effort_value = _info_field(info, "action_effort", err.shape, np.float64, 0.0)
+        unstable = _info_field(info, "unstable", err.shape, bool, False)
+        return total_reward(self.reward_terms(err, effort_value, unstable, self.is_success(err, unstable)))
+
+
+def load_task(scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None) -> Task:
+    """:meth:`Task.load`: a scene (name, path or :class:`Scene`) with overrides, built into a task."""
+    return Task.load(scenario, overrides)
+
 
 def observation_space(task: Task) -> spaces.Dict:
     """One env's goal-conditioned observation space: float32 vectors bounded by :data:`OBS_LIMIT`."""
@@ -165,73 +391,10 @@ def observation_layout(task: Task) -> dict[str, slice]:
     return {name: slice(int(bounds[i]), int(bounds[i + 1])) for i, name in enumerate(names)}
 
 
-def achieved_goal(task: Task, x: FloatArray) -> FloatArray:
-    """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""
-    d = x[:, task.markers] - task.model.rest_positions[task.markers]
-    return d.reshape(x.shape[0], -1) / task.length_scale_m
-
-
-def observation(task: Task, x: FloatArray, v: FloatArray, sites: IntArray, forces: FloatArray) -> FloatArray:
-    """The flat ``observation`` vectors, (B, 6 M + 9 K), float64 (cast to float32 by the caller).
-
-    ``x``, ``v``: positions and velocities (B, N, 3); ``sites`` (B, K); ``forces`` (B, K, 3), N.
-    """
-    b = x.shape[0]
-    site_pos = task.site_positions[sites]
-    parts = [
-        achieved_goal(task, x),
-        v[:, task.markers].reshape(b, -1) * task.velocity_scale,
-        site_pos.reshape(b, -1),
-        task.normals[sites].reshape(b, -1),
-        forces.reshape(b, -1) / task.scene.probes.max_force_n,
-    ]
-    return np.concatenate(parts, axis=1)
-
-
 def in_bounds(values: FloatArray) -> BoolArray:
     """Per-row test that every component is finite and within ``OBS_LIMIT``, (B,)."""
     with np.errstate(invalid="ignore"):
         return np.all(np.abs(values) <= OBS_LIMIT, axis=1)
-
-
-def goal_error_m(task: Task, achieved: Any, desired: Any) -> FloatArray:
-    """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
-    diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
-    per_marker = np.sum(diff.reshape(*diff.shape[:-1], -1, 3) ** 2, axis=-1)
-    return np.sqrt(np.mean(per_marker, axis=-1)) * task.length_scale_m
-
-
-def effort(task: Task, forces: FloatArray) -> FloatArray:
-    """Mean over probes of ``(|F_k| / max_force_n)^2``, (B,), from forces (B, K, 3) in N."""
-    f = forces / task.scene.probes.max_force_n
-    return np.mean(np.sum(f * f, axis=-1), axis=-1)
-
-
-def is_success(task: Task, error_m: FloatArray, unstable: BoolArray) -> BoolArray:
-    """Success: the RMS marker error is below ``success_threshold_m`` and the step did not diverge."""
-    return (np.asarray(error_m) < task.scene.goal.success_threshold_m) & ~np.asarray(unstable, dtype=bool)
-
-
-def reward_terms(
-    task: Task, error_m: FloatArray, effort_value: FloatArray, unstable: BoolArray
-) -> dict[str, FloatArray]:
-    """The named reward terms, weighted, each (...,) float64; the reward is their sum.
-
-    * ``goal_distance = -goal_distance_weight * error / success_threshold_m``: dense, 1 at the edge
-      of success;
-    * ``effort = -effort_weight * mean_k (|F_k| / max_force_n)^2``;
-    * ``success = success_bonus`` while the goal is reached;
-    * ``unstable = -unstable_penalty`` on the step that diverged (bounded).
-    """
-    w: RewardSpec = task.scene.reward
-    err = np.asarray(error_m, dtype=np.float64)
-    bad = np.asarray(unstable, dtype=bool)
-    return {
-        "goal_distance": -w.goal_distance_weight * err / task.scene.goal.success_threshold_m,
-        "effort": -w.effort_weight * np.asarray(effort_value, dtype=np.float64),
-        "success": w.success_bonus * is_success(task, err, bad).astype(np.float64),
-        "unstable": -w.unstable_penalty * bad.astype(np.float64),
-    }
 
 
 def total_reward(terms: Mapping[str, FloatArray]) -> FloatArray:
@@ -256,17 +419,3 @@ def _info_field(info: Any, key: str, shape: tuple[int, ...], dtype: Any, missing
     else:
         raise TypeError(f"info must be a dict or a sequence of dicts, got {type(info).__name__}")
     return np.broadcast_to(value, shape)
-
-
-def compute_reward(task: Task, achieved: Any, desired: Any, info: Any) -> FloatArray:
-    """Reward for goal vectors (..., 3 M), vectorised: HER relabels goals and calls this.
-
-    The goal-independent terms come from ``info``: ``action_effort`` and ``unstable``. An info without
-    them (SB3's ``HerReplayBuffer`` passes empty dicts unless ``copy_info_dict=True``) counts as no
-    effort and no divergence, so the relabelled reward is then its goal terms only; pass
-    ``copy_info_dict=True`` for the exact step reward.
-    """
-    err = goal_error_m(task, achieved, desired)
-    effort_value = _info_field(info, "action_effort", err.shape, np.float64, 0.0)
-    unstable = _info_field(info, "unstable", err.shape, bool, False)
-    return total_reward(reward_terms(task, err, effort_value, unstable))

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from cavity_env.envs import core
 from cavity_env.envs import task as T
-from cavity_env.envs.reach import load_task
+from cavity_env.envs.task import load_task
 from cavity_env.scene import DEFAULT_SCENARIO, Scene
 
 VectorObs = dict[str, NDArray[np.float32]]
@@ -296,7 +296,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
             envs = np.flatnonzero(self._needs_reset).tolist()
             raise error.ResetNeeded(f"envs {envs} have not been reset; call reset() before step()")
         task, batch = self.task, self._batch
-        clipped, flag = core.check_action(task, actions, batch=self.num_envs)
+        clipped, flag = task.check_action(actions, batch=self.num_envs)
         out = core.step_batch(task, batch, clipped, flag)
         self._elapsed += 1
         # TimeLimit semantics: truncated once the limit is reached, whether or not also terminated.
@@ -343,7 +343,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Reward of goal vectors (..., 3 M) with ``info``, as the single env computes it (HER-ready)."""
-        return T.compute_reward(self.task, achieved_goal, desired_goal, info)
+        return self.task.compute_reward(achieved_goal, desired_goal, info)
 
     def render_env(self, env: int) -> NDArray[np.uint8]:
         """An RGB frame (H, W, 3) uint8 of env ``env``, whatever the render mode."""

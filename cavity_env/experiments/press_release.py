@@ -20,19 +20,20 @@ import numpy as np
 from cavity_env.experiments.summary import Summary, summarize
 from cavity_env.mesh import cap_vertices
 from cavity_env.physics import (
+    Control,
     Model,
+    Simulator,
     State,
+    guard,
     kinetic_energy,
     momentum,
     potential_energy,
     shape_error,
-    step,
-    unstable_mask,
     volume_ratio,
 )
 from cavity_env.physics.integrators import Integrator, make_integrator
 from cavity_env.physics.model import FloatArray, IntArray
-from cavity_env.physics.simulate import resolve_backend
+from cavity_env.physics.simulator import resolve_backend
 from cavity_env.scene import BuiltScene, Scene, build_scene, load_scene
 
 PLAIN = "plain"
@@ -228,6 +229,7 @@ def run_model(
     options: dict[str, Any] | None = dict(setup.options)
     if setup.backend == "numpy":
         integrator, options = make_integrator(setup.integrator, **setup.options), None
+    sim = Simulator(model, dt_s=setup.dt_s, integrator=integrator, backend=setup.backend, options=options)
     done = 0
     started = time.perf_counter()
     for k, target in enumerate(steps):
@@ -235,23 +237,14 @@ def run_model(
             # The press ends exactly at a sample (press_steps is one), so a chunk never straddles it.
             f = f_press if done < setup.press_steps else None
             try:
-                state = step(
-                    model,
-                    state,
-                    f,
-                    setup.dt_s,
-                    substeps=target - done,
-                    integrator=integrator,
-                    backend=setup.backend,
-                    options=options,
-                )
+                state = sim.advance(state, Control(f), substeps=target - done)
             except RuntimeError as err:
                 # A solver that gives up (implicit solve, adaptive step limit) is a divergence too.
                 unstable_at, failure = target * setup.dt_s, f"{type(err).__name__}: {err}"
                 break
             done = target
         x, v = state.x, state.v
-        if bool(unstable_mask(model, x, v)[0]):
+        if bool(guard.unstable_mask(model, x, v)[0]):
             unstable_at, failure = target * setup.dt_s, "divergence guard (non-finite or blown up)"
             break
         cols["se"][k] = shape_error(model, x)[0]

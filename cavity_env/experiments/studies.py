@@ -27,7 +27,7 @@ from cavity_env.experiments.press_release import (
 )
 from cavity_env.experiments.summary import Summary
 from cavity_env.physics.integrators import INTEGRATORS
-from cavity_env.physics.stability import stable_dt
+from cavity_env.physics.stable_step import stable_dt
 from cavity_env.scene import load_scene
 
 DEFAULT_FORCES_N = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)

@@ -1,4 +1,4 @@
-"""Physics layer: the frozen model, force terms, integrators, fast kernels, diagnostics, stability.
+"""Physics layer: model, state, control, simulator, force terms, integrators, kernels, diagnostics, guard.
 
 Pure functions over batched arrays ``(B, N, 3)``; no RNG, I/O or Gymnasium in here.
 """
@@ -14,22 +14,26 @@ from cavity_env.physics.diagnostics import (
     volume_ratio,
 )
 from cavity_env.physics.forces import acceleration, total_force
+from cavity_env.physics.guard import GuardLimits, unstable_mask
+from cavity_env.physics.inspection import Inspection, inspect_state
 from cavity_env.physics.integrators import INTEGRATORS, Dynamics, make_integrator
 from cavity_env.physics.model import Model, State, Terms
-from cavity_env.physics.simulate import model_dynamics, step
-from cavity_env.physics.stability import GuardLimits, stable_dt, top_mode, unstable_mask
-from cavity_env.physics.summary import StateSummary, state_summary
+from cavity_env.physics.simulator import Control, Simulator, model_dynamics, step
+from cavity_env.physics.stable_step import stable_dt, top_mode
 
 __all__ = [
     "INTEGRATORS",
+    "Control",
     "Dynamics",
     "GuardLimits",
+    "Inspection",
     "Model",
+    "Simulator",
     "State",
-    "StateSummary",
     "Terms",
     "acceleration",
     "enclosed_volume",
+    "inspect_state",
     "kinetic_energy",
     "make_integrator",
     "model_dynamics",
@@ -37,7 +41,6 @@ __all__ = [
     "potential_energy",
     "shape_error",
     "stable_dt",
-    "state_summary",
     "step",
     "top_mode",
     "total_energy",

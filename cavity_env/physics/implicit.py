@@ -23,7 +23,7 @@ definite ones). Use ``symmetric=False`` for accuracy at moderate steps, not for 
 
 A solve that fails or does not converge never returns its iterate: with ``on_failure="raise"`` it
 raises :class:`SolverError`; with ``on_failure="nan"`` that environment's state becomes NaN, which
-the divergence guard (:func:`cavity_env.physics.stability.unstable_mask`) flags so the env ends the
+the divergence guard (:func:`cavity_env.physics.guard.unstable_mask`) flags so the env ends the
 episode, and ``last_stats.failed`` marks it.
 """
 

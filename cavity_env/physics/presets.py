@@ -1,7 +1,7 @@
 """Named speed/accuracy presets: an integrator and a step rule, measured by ``benchmarks/tradeoff.py``.
 
 A preset names an integrator and a fraction of that integrator's stable-step estimate
-(:func:`~cavity_env.physics.stability.stable_dt`) for the model at hand. :func:`resolve_preset` turns
+(:func:`~cavity_env.physics.stable_step.stable_dt`) for the model at hand. :func:`resolve_preset` turns
 it into a step for a given control period: the fewest equal physics steps, each no longer than the
 fraction times the estimate, that fill the period exactly. So the control period (what an agent sees)
 never changes; only how finely it is simulated. Because the step follows the model's own estimate,
@@ -39,7 +39,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from cavity_env.physics.model import Model
-from cavity_env.physics.stability import TopMode, stable_dt, top_mode
+from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
 
 PresetName = Literal["fast", "balanced", "accurate"]
 

@@ -15,7 +15,8 @@ import numpy as np
 from cavity_env.mesh import MeshError, SurfaceMesh, build_topology, cap_vertices, load_mesh, primitive
 from cavity_env.physics.model import IntArray, Model
 from cavity_env.physics.presets import resolve_preset
-from cavity_env.physics.stability import TopMode, stable_dt, top_mode
+from cavity_env.physics.simulator import Simulator
+from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import IntegratorName, Scene
 
@@ -32,6 +33,21 @@ class BuiltScene:
     """The model's highest mode at rest."""
     stable_dt_s: float
     """Stable-step estimate of the scene's integrator, s (inf if unbounded)."""
+
+    def simulator(self, model: Model | None = None, substeps: int | None = None) -> Simulator:
+        """The scene's ``[simulation]`` settings bound to ``model`` (default: the scene's own).
+
+        ``substeps`` replaces the control period's count (goal settling runs a longer advance).
+        """
+        sim = self.scene.simulation
+        return Simulator(
+            self.model if model is None else model,
+            dt_s=sim.dt_s,
+            substeps=sim.substeps if substeps is None else substeps,
+            integrator=sim.integrator,
+            backend=sim.backend,
+            options=sim.options,
+        )
 
 
 def build_mesh(scene: Scene) -> SurfaceMesh:

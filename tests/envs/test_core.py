@@ -27,7 +27,7 @@ def test_batch_equals_single_envs_bit_for_bit(scenario: str) -> None:
         if t == 6:  # a mid-run reset of env 1 only, from its own stream
             core.reset(task, batch, [1], [rngs[1]])
             singles[1].reset()
-        clipped, flag = core.check_action(task, step_actions, batch=len(seeds))
+        clipped, flag = task.check_action(step_actions, batch=len(seeds))
         out = core.step_batch(task, batch, clipped, flag)
         for b, env in enumerate(singles):
             obs, reward, terminated, _, info = env.step(step_actions[b].astype(np.float64))
@@ -41,11 +41,11 @@ def test_batched_action_errors_name_env_and_element() -> None:
     """A batch of actions is checked as a whole: shape (B, A), and a bad element names [env, index]."""
     task = make().task
     with pytest.raises(ValueError, match=r"shape \(2,\), expected \(3, 2\)"):
-        core.check_action(task, np.zeros(2), batch=3)
+        task.check_action(np.zeros(2), batch=3)
     bad = np.zeros((3, 2))
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match=r"action\[2, 1\] \(probe 1 normal\) = nan: must be finite"):
-        core.check_action(task, bad, batch=3)
+        task.check_action(bad, batch=3)
 
 
 def test_one_diverging_env_leaves_the_others_untouched() -> None:
@@ -56,7 +56,7 @@ def test_one_diverging_env_leaves_the_others_untouched() -> None:
     action = np.zeros((3, task.action_dim))
     action[1] = 1.0  # 1 MN on env 1
     before = batch.obs[1].copy()
-    out = core.step_batch(task, batch, *core.check_action(task, action, batch=3))
+    out = core.step_batch(task, batch, *task.check_action(action, batch=3))
     assert out["unstable"].tolist() == [False, True, False]
     assert out["terminated"].tolist() == [False, True, False]
     assert np.array_equal(batch.obs[1], before) and np.isfinite(batch.obs).all()

@@ -28,8 +28,8 @@ def test_float32_settling_gives_the_float64_goals(scenario: str) -> None:
     task64, goals64, actions64 = _goals(scenario, **{"goal.settle_dtype": "float64"})
     assert task32.settle_model.dtype == "float32" and task64.settle_model is task64.model
     np.testing.assert_array_equal(actions32, actions64)
-    error = T.goal_error_m(task32, goals32, goals64)
-    size = T.goal_error_m(task32, goals64, np.zeros_like(goals64))
+    error = task32.goal_error_m(goals32, goals64)
+    size = task32.goal_error_m(goals64, np.zeros_like(goals64))
     threshold = task32.scene.goal.success_threshold_m
     assert np.all(error < 1e-3 * threshold), error.max() / threshold
     assert np.all(size > 50.0 * error)  # and the goals themselves are not trivially small

@@ -21,7 +21,7 @@ from cavity_env.physics import (
 )
 from cavity_env.physics.adaptive import AdaptiveRK, StepLimitError
 from cavity_env.physics.implicit import ImplicitEuler, SolverError
-from cavity_env.physics.simulate import step
+from cavity_env.physics.simulator import step
 from tests.conftest import sphere_model
 
 UNDAMPED = {"kd": 0.0, "kd_shape": 0.0, "gamma": 0.0}

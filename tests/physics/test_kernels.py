@@ -8,7 +8,7 @@ import numba
 import numpy as np
 import pytest
 
-from cavity_env.physics import Model, State, Terms, forces, kernels, simulate
+from cavity_env.physics import Model, State, Terms, forces, kernels, simulator
 from tests.conftest import sphere_model
 
 PINNED = [0, 7]
@@ -71,7 +71,7 @@ def test_force_is_exactly_zero_at_rest(dtype: str) -> None:
     assert np.array_equal(kernels.forces(model, state.x, state.v), np.zeros_like(state.x))
     assert np.array_equal(forces.total_force(model, state.x, state.v), np.zeros_like(state.x))
     # so no step, however long, moves it
-    moved = simulate.step(model, state, None, 1.0, substeps=50, integrator="explicit_euler")
+    moved = simulator.step(model, state, None, 1.0, substeps=50, integrator="explicit_euler")
     assert np.array_equal(moved.x, state.x) and np.array_equal(moved.v, state.v)
 
 
@@ -90,7 +90,7 @@ def test_float32_rest_lengths_keep_a_prestress() -> None:
 
 
 def _step(model: Model, x, v, f, integrator: str, backend: str, substeps: int = 20) -> State:
-    return simulate.step(
+    return simulator.step(
         model, State(x, v), f, 2e-4, substeps=substeps, integrator=integrator, backend=backend
     )
 

@@ -1,10 +1,13 @@
-"""Fused numba kernels: the fast backend of :func:`cavity_env.physics.simulate.step`.
+"""Fused numba kernels: the fast backend of :class:`cavity_env.physics.Simulator`.
 
-:func:`advance` runs ``substeps`` fixed steps of explicit Euler, semi-implicit Euler or RK4 on a batch
-in place, in one call into compiled code; :func:`forces` returns the kernel's total force so tests can
-hold it against :func:`cavity_env.physics.forces.total_force`; :func:`summary` reads a batch once for
-the divergence guard's measures and the shape and volume diagnostics
-(:func:`cavity_env.physics.state_summary`). Force terms, update formulas, constants
+:class:`Prepared` holds a model's arrays in the kernel's dtype and layout (and reusable scratch); its
+owner keeps it (a :class:`~cavity_env.physics.Simulator` builds one per model, once): there is no
+module-level cache. :func:`advance` runs ``substeps`` fixed steps of explicit Euler, semi-implicit
+Euler or RK4 on a batch in place, in one call into compiled code; :func:`forces` returns the kernel's
+total force so tests can hold it against :func:`cavity_env.physics.forces.total_force`;
+:func:`inspect` reads a batch once for the divergence guard's measures and the shape and volume
+diagnostics (:func:`cavity_env.physics.inspect_state`). Each takes a :class:`Prepared` or a
+:class:`~cavity_env.physics.Model` (then it prepares the arrays for that call only). Force terms, update formulas, constants
 rounded to the model dtype and the ``SHAPE_DAMPING_EPS`` convention are the reference's; only the order
 of floating-point sums differs (round-off).
 
@@ -36,7 +39,6 @@ times the data per pass. float32 halves the bytes and doubles the vector width.
 
 from __future__ import annotations
 
-import weakref
 from functools import cached_property
 from typing import Any
 
@@ -44,7 +46,7 @@ import numba as nb
 import numpy as np
 
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS
-from cavity_env.physics.kernels import _core, _summary
+from cavity_env.physics.kernels import _core, _inspect
 from cavity_env.physics.model import FloatArray, Model
 
 SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
@@ -65,10 +67,11 @@ flat per-vertex loops are bound by cache bandwidth, so a chunk that spills to L3
 A mesh too large for ``MAX_LANES`` lanes in budget gets ``MIN_LANES`` (its edge loop still gains)."""
 
 
-class _Prepared:
+class Prepared:
     """Model arrays in the kernel's dtype and layout, built once per model; scratch reused across calls."""
 
     def __init__(self, model: Model) -> None:
+        self.model = model
         dt = model.float_dtype
         terms = model.terms
         if model.n_vertices >= 2**32:
@@ -102,8 +105,8 @@ class _Prepared:
         self.inv_mass3 = np.ascontiguousarray(np.repeat(model.inv_mass[:, None], 3, axis=1), dtype=dt)
         self.no_force = np.zeros((1, 1, 3), dtype=dt)
         self.dtype = dt
-        # The summary's float64 copies.
-        self.summary_args = (
+        # The inspection's float64 copies.
+        self.inspect_args = (
             self.topo[0],
             self.topo[1],
             np.ascontiguousarray(model.rest_length, dtype=np.float64),
@@ -116,14 +119,14 @@ class _Prepared:
 
     @cached_property
     def rest_volume6(self) -> float:
-        """Six times the rest volume as the summary sums it, so a volume ratio is exactly 1 at rest.
+        """Six times the rest volume as the inspection sums it, so a volume ratio is exactly 1 at rest.
 
-        On first use, not at construction: a model only ever advanced never compiles the summary.
+        On first use, not at construction: a model only ever advanced never compiles the inspection.
         """
         rest_x = np.ascontiguousarray(self.rest[None])
         at_rest = np.empty((1, 5))
-        _summary.summary_serial(rest_x, np.zeros_like(rest_x), *self.summary_args, at_rest)
-        return float(at_rest[0, _summary.VOLUME6])
+        _inspect.inspect_serial(rest_x, np.zeros_like(rest_x), *self.inspect_args, at_rest)
+        return float(at_rest[0, _inspect.VOLUME6])
 
     def model_tuple(self, lanes: int, has_f: bool) -> tuple[Any, ...]:
         """The kernel's model tuple (see ``_core``) for ``lanes`` lanes."""
@@ -160,14 +163,9 @@ class _Prepared:
         return self._steps[1]
 
 
-_PREPARED: weakref.WeakKeyDictionary[Model, _Prepared] = weakref.WeakKeyDictionary()
-
-
-def _prepared(model: Model) -> _Prepared:
-    prep = _PREPARED.get(model)
-    if prep is None:
-        prep = _PREPARED[model] = _Prepared(model)
-    return prep
+def prepare(model: Model | Prepared) -> Prepared:
+    """``model``'s kernel arrays: a :class:`Prepared` as it is, else a new one for ``model``."""
+    return model if isinstance(model, Prepared) else Prepared(model)
 
 
 def layout(model: Model, batch_size: int, threads: int | None = None) -> tuple[str, int, int]:
@@ -193,7 +191,7 @@ def _check(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None) -> 
 
 
 def advance(
-    model: Model,
+    model: Model | Prepared,
     x: FloatArray,
     v: FloatArray,
     f: FloatArray | None,
@@ -207,10 +205,11 @@ def advance(
     scheme = SCHEMES.get(integrator)
     if scheme is None:
         raise ValueError(f"kernels: no kernel for integrator {integrator!r}; have {sorted(SCHEMES)}")
+    prep = prepare(model)
+    model = prep.model
     _check(model, x, v, f)
     if not (x.flags.writeable and v.flags.writeable):
         raise ValueError("kernels: x and v must be writeable")
-    prep = _prepared(model)
     threads = nb.get_num_threads() if x.shape[0] > 1 else 1
     name, chunks, lanes = layout(model, x.shape[0], threads)
     slots = min(chunks, threads)  # buffers per thread, not per chunk: chunks beyond threads queue
@@ -232,14 +231,15 @@ def advance(
     )
 
 
-def forces(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None = None) -> FloatArray:
+def forces(model: Model | Prepared, x: FloatArray, v: FloatArray, f: FloatArray | None = None) -> FloatArray:
     """Total force (B, N, 3) in N as the kernel computes it (for tests against ``total_force``)."""
+    prep = prepare(model)
+    model = prep.model
     fdt = model.float_dtype
     x = np.ascontiguousarray(x, dtype=fdt)
     v = np.ascontiguousarray(v, dtype=fdt)
     f = None if f is None else np.ascontiguousarray(np.broadcast_to(f, x.shape), dtype=fdt)
     _check(model, x, v, f)
-    prep = _prepared(model)
     bufs, small = prep.scratch(1, 1)
     out = np.empty_like(x)
     _core.forces(
@@ -255,28 +255,29 @@ def forces(model: Model, x: FloatArray, v: FloatArray, f: FloatArray | None = No
     return out
 
 
-SUMMARY_PARALLEL_FROM = 8
-"""Environments from which :func:`summary` spreads them over threads (below, launching costs more)."""
+INSPECT_PARALLEL_FROM = 8
+"""Environments from which :func:`inspect` spreads them over threads (below, launching costs more)."""
 
 
-def summary(model: Model, x: FloatArray, v: FloatArray) -> dict[str, FloatArray]:
+def inspect(model: Model | Prepared, x: FloatArray, v: FloatArray) -> dict[str, FloatArray]:
     """The guard's measures and the shape/volume diagnostics of ``x``, ``v`` (B, N, 3) in one pass.
 
     Returns float64 (B,) arrays: ``finite`` (1.0 or 0.0), ``max_strain`` (largest ``|L / r - 1|``),
     ``max_displacement`` (largest distance from rest over the bounding radius), ``shape_error`` and
-    ``volume_ratio``, as :mod:`cavity_env.physics.summary` documents them.
+    ``volume_ratio``, as :mod:`cavity_env.physics.inspection` documents them.
     """
+    prep = prepare(model)
+    model = prep.model
     _check(model, x, v, None)
-    prep = _prepared(model)
     out = np.empty((x.shape[0], 5))
-    parallel = x.shape[0] >= SUMMARY_PARALLEL_FROM and nb.get_num_threads() > 1
-    run = _summary.summary_parallel if parallel else _summary.summary_serial
-    run(x, v, *prep.summary_args, out)
+    parallel = x.shape[0] >= INSPECT_PARALLEL_FROM and nb.get_num_threads() > 1
+    run = _inspect.inspect_parallel if parallel else _inspect.inspect_serial
+    run(x, v, *prep.inspect_args, out)
     radius = model.bounding_radius
     return {
-        "finite": out[:, _summary.FINITE],
-        "max_strain": out[:, _summary.MAX_STRAIN],
-        "max_displacement": np.sqrt(out[:, _summary.MAX_DISP2]) / radius,
-        "shape_error": np.sqrt(out[:, _summary.SQ_DISP] / model.n_vertices) / radius,
-        "volume_ratio": out[:, _summary.VOLUME6] / prep.rest_volume6,
+        "finite": out[:, _inspect.FINITE],
+        "max_strain": out[:, _inspect.MAX_STRAIN],
+        "max_displacement": np.sqrt(out[:, _inspect.MAX_DISP2]) / radius,
+        "shape_error": np.sqrt(out[:, _inspect.SQ_DISP] / model.n_vertices) / radius,
+        "volume_ratio": out[:, _inspect.VOLUME6] / prep.rest_volume6,
     }

@@ -9,13 +9,13 @@ import pytest
 from cavity_env.physics import (
     GuardLimits,
     Model,
+    inspect_state,
     kernels,
     shape_error,
-    state_summary,
     unstable_mask,
     volume_ratio,
 )
-from cavity_env.physics.stability import guard_measures
+from cavity_env.physics.guard import guard_measures
 from tests.conftest import sphere_model
 
 FIELDS = ("max_strain", "max_displacement", "shape_error", "volume_ratio")
@@ -41,8 +41,8 @@ def _states(model: Model, rng: np.random.Generator) -> tuple[np.ndarray, np.ndar
 def test_compiled_summary_equals_the_numpy_reference(dtype: str, rng) -> None:
     model = sphere_model(2, dtype=dtype, pinned=[0])
     x, v = _states(model, rng)
-    fast = state_summary(model, x, v)
-    ref = state_summary(model, x, v, backend="numpy")
+    fast = inspect_state(model, x, v)
+    ref = inspect_state(model, x, v, backend="numpy")
     np.testing.assert_array_equal(fast.unstable, [False, False, False, True, True, True, True, False])
     np.testing.assert_array_equal(fast.unstable, ref.unstable)
     np.testing.assert_array_equal(ref.unstable, unstable_mask(model, x, v))
@@ -58,11 +58,11 @@ def test_compiled_summary_equals_the_numpy_reference(dtype: str, rng) -> None:
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_rest_state_summary_is_exact(dtype: str) -> None:
+def test_rest_state_inspection_is_exact(dtype: str) -> None:
     """At rest: shape error 0, strain 0 and a volume ratio of exactly 1 (the pass's own rest volume)."""
     model = sphere_model(2, dtype=dtype)
     rest = model.state(3)
-    s = state_summary(model, rest.x, rest.v)
+    s = inspect_state(model, rest.x, rest.v)
     assert not s.unstable.any()
     np.testing.assert_array_equal(s.shape_error, 0.0)
     np.testing.assert_array_equal(s.max_displacement, 0.0)
@@ -74,13 +74,13 @@ def test_flags_follow_the_limits(rng) -> None:
     """Each measure is judged against its own limit, inclusive; tighter limits flag more."""
     model = sphere_model(2)
     x, v = _states(model, rng)
-    s = state_summary(model, x, v)
+    s = inspect_state(model, x, v)
     limit = float(s.max_strain[2])
-    at = state_summary(model, x, v, GuardLimits(max_strain=limit))
-    below = state_summary(model, x, v, GuardLimits(max_strain=np.nextafter(limit, 0.0)))
+    at = inspect_state(model, x, v, GuardLimits(max_strain=limit))
+    below = inspect_state(model, x, v, GuardLimits(max_strain=np.nextafter(limit, 0.0)))
     assert not at.unstable[2] and below.unstable[2]
     disp = float(s.max_displacement[1])
-    assert state_summary(model, x, v, GuardLimits(max_displacement=0.99 * disp)).unstable[1]
+    assert inspect_state(model, x, v, GuardLimits(max_displacement=0.99 * disp)).unstable[1]
 
 
 def test_an_env_summary_does_not_depend_on_its_batch(rng) -> None:
@@ -88,15 +88,15 @@ def test_an_env_summary_does_not_depend_on_its_batch(rng) -> None:
     model = sphere_model(2)
     x = model.rest_positions + 0.05 * model.bounding_radius * rng.standard_normal((20, model.n_vertices, 3))
     v = rng.standard_normal(x.shape)
-    whole = kernels.summary(model, x, v)
+    whole = kernels.inspect(model, x, v)
     for b in (0, 7, 19):
-        one = kernels.summary(model, x[b : b + 1], v[b : b + 1])
+        one = kernels.inspect(model, x[b : b + 1], v[b : b + 1])
         for name, value in whole.items():
             assert value[b] == one[name][0], name
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        serial = kernels.summary(model, x, v)
+        serial = kernels.inspect(model, x, v)
     finally:
         numba.set_num_threads(threads)
     for name, value in whole.items():
@@ -116,6 +116,6 @@ def test_bad_arguments_are_refused() -> None:
     model = sphere_model(1)
     rest = model.state(1)
     with pytest.raises(ValueError, match="backend 'gpu' is not one of"):
-        state_summary(model, rest.x, rest.v, backend="gpu")
+        inspect_state(model, rest.x, rest.v, backend="gpu")
     with pytest.raises(ValueError, match=r"kernels: x must be C-contiguous float64 \(1, 42, 3\)"):
-        kernels.summary(model, rest.x[:, :5], rest.v)
+        kernels.inspect(model, rest.x[:, :5], rest.v)

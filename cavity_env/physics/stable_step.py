@@ -1,4 +1,4 @@
-"""Stability: the model's stable-step estimate per integrator, and the divergence guard.
+"""The stable-step estimate: the largest step each integrator takes on the model without growing.
 
 The estimate linearises the model at rest, finds its highest mode (angular frequency ``omega_max``
 of the mass-weighted stiffness, with that mode's damping rate ``c``) and returns the largest step
@@ -10,7 +10,6 @@ repairs anything.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +17,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.physics.model import Model
 
 
 @dataclass(frozen=True)
@@ -139,56 +138,3 @@ def stable_dt(model: Model, integrator: str, mode: TopMode | None = None) -> flo
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _stable(integrator, mid, mode) else (lo, mid)
     return lo
-
-
-@dataclass(frozen=True)
-class GuardLimits:
-    """Thresholds past which a state counts as diverged."""
-
-    max_strain: float = 20.0
-    """Largest allowed edge stretch ``|L / r - 1|``."""
-    max_displacement: float = 100.0
-    """Largest allowed vertex displacement from rest, in bounding radii."""
-
-
-DEFAULT_LIMITS = GuardLimits()
-"""The limits the envs and goal settling judge by."""
-
-
-def guard_measures(model: Model, x: FloatArray, v: FloatArray) -> dict[str, FloatArray]:
-    """What the guard judges, per environment (B,): the NumPy reference of the compiled summary.
-
-    ``finite`` (1.0 if every value of ``x`` and ``v`` is finite, else 0.0), ``max_strain`` (largest
-    edge stretch ``|L / r - 1|``) and ``max_displacement`` (largest vertex distance from rest over the
-    bounding radius).
-    """
-    with np.errstate(invalid="ignore", over="ignore"):
-        finite = np.isfinite(x).all(axis=(1, 2)) & np.isfinite(v).all(axis=(1, 2))
-        d = x - model.rest_positions
-        disp = np.sqrt(np.max(np.einsum("bnk,bnk->bn", d, d), axis=1)) / model.bounding_radius
-        dx = x[:, model.edges[:, 0]] - x[:, model.edges[:, 1]]
-        strain = np.max(np.abs(np.linalg.norm(dx, axis=2) / model.rest_length - 1.0), axis=1)
-    return {
-        "finite": finite.astype(np.float64),
-        "max_strain": strain.astype(np.float64),
-        "max_displacement": disp.astype(np.float64),
-    }
-
-
-def judge(measures: Mapping[str, FloatArray], limits: GuardLimits = DEFAULT_LIMITS) -> NDArray[np.bool_]:
-    """Divergence flags (B,) from :func:`guard_measures` (or the compiled summary's same keys).
-
-    A NaN measure counts as past its limit.
-    """
-    with np.errstate(invalid="ignore"):
-        blown = ~(measures["max_displacement"] <= limits.max_displacement) | ~(
-            measures["max_strain"] <= limits.max_strain
-        )
-    return np.asarray((measures["finite"] != 1.0) | blown)
-
-
-def unstable_mask(
-    model: Model, x: FloatArray, v: FloatArray, limits: GuardLimits = DEFAULT_LIMITS
-) -> NDArray[np.bool_]:
-    """Per-environment divergence flags (B,): non-finite state, blown-up strain or displacement."""
-    return judge(guard_measures(model, x, v), limits)

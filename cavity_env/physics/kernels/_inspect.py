@@ -1,7 +1,7 @@
-"""The compiled one-pass summary of a batch's state: the guard's measures and the env's diagnostics.
+"""The compiled one-pass inspection of a batch's state: the guard's measures and the env's diagnostics.
 
 One read of each environment's ``x`` and ``v`` (B, N, 3), one environment per iteration, gives what
-:func:`cavity_env.physics.stability.unstable_mask`, :func:`~cavity_env.physics.diagnostics.shape_error`
+:func:`cavity_env.physics.guard.unstable_mask`, :func:`~cavity_env.physics.diagnostics.shape_error`
 and :func:`~cavity_env.physics.diagnostics.enclosed_volume` compute with several NumPy passes and
 (B, E, 3) / (B, F, 3) gathers. Sums run in float64 whatever the model dtype, each environment in its own
 iteration, so an environment's values do not depend on the batch it sits in; edge lengths are taken in
@@ -20,7 +20,7 @@ FINITE, MAX_STRAIN, MAX_DISP2, SQ_DISP, VOLUME6 = range(5)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def summary_one(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
+def inspect_one(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
     """Measures of one environment (N, 3) into ``out`` (5,), float64.
 
     ``out``: 1.0 if every value of ``x`` and ``v`` is finite else 0.0; the largest ``|L / r - 1|``
@@ -69,14 +69,14 @@ def summary_one(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def summary_serial(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
-    """:func:`summary_one` of every environment of ``x`` (B, N, 3) into ``out`` (B, 5), on this thread."""
+def inspect_serial(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
+    """:func:`inspect_one` of every environment of ``x`` (B, N, 3) into ``out`` (B, 5), on this thread."""
     for b in range(x.shape[0]):
-        summary_one(x[b], v[b], ei, ej, rest_length, faces, rest, out[b])
+        inspect_one(x[b], v[b], ei, ej, rest_length, faces, rest, out[b])
 
 
 @nb.njit(parallel=True, **OPTIONS)  # type: ignore[misc]
-def summary_parallel(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
-    """:func:`summary_serial` with environments spread over numba's threads."""
+def inspect_parallel(x, v, ei, ej, rest_length, faces, rest, out):  # type: ignore[no-untyped-def]
+    """:func:`inspect_serial` with environments spread over numba's threads."""
     for b in nb.prange(x.shape[0]):
-        summary_one(x[b], v[b], ei, ej, rest_length, faces, rest, out[b])
+        inspect_one(x[b], v[b], ei, ej, rest_length, faces, rest, out[b])
