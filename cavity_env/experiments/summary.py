@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from cavity_env.experiments.trace import PressSetup, Trace
 from cavity_env.physics.model import FloatArray
-
-if TYPE_CHECKING:
-    from cavity_env.experiments.press_release import PressSetup, Trace
 
 RECOVERY_THRESHOLD = 0.01
 """Shape error (fraction of the bounding radius) under which a model counts as recovered."""
