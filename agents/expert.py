@@ -32,11 +32,11 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares, lsq_linear
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
 from cavity_env.envs.task import Task
 from cavity_env.physics import probes as physics_probes
-from cavity_env.physics.model import FloatArray, IntArray
 
 PROBE_AXES = 3
 """Force directions per probe in its contact frame: inward normal, t1, t2."""

@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import task as T
-from cavity_env.envs.task import BoolArray, Task
+from cavity_env.envs.task import Task
 from cavity_env.physics import Control, Inspection
 from cavity_env.physics import probes as physics_probes
-from cavity_env.physics.model import FloatArray, IntArray, State
+from cavity_env.physics.model import State
 
 INFO_KEYS = (
     *(f"reward_{name}" for name in T.REWARD_TERMS),

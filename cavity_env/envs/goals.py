@@ -21,8 +21,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics import Control, Simulator
-from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.physics.model import Model
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import GoalSpec, ProbeSpec, SimulationSpec
 

@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics import probes as physics_probes
-from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.physics.model import Model
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import ProbeSpec
 

@@ -28,10 +28,11 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import goals, probes
 from cavity_env.physics import Simulator
 from cavity_env.physics import probes as physics_probes
-from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.physics.model import Model
 from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
 from cavity_env.scene.spec import RewardSpec
 
@@ -41,8 +42,6 @@ simulation has left any physical regime: the step counts as unstable, never as a
 
 REWARD_TERMS = ("goal_distance", "effort", "success", "unstable")
 """Names of the reward terms, in the order they are summed; ``info["reward_<name>"]`` holds each."""
-
-BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.experiments.press_release import (
     PLAIN,
     SHAPE_PRESERVING,
@@ -23,7 +24,6 @@ from cavity_env.experiments.press_release import (
 )
 from cavity_env.experiments.studies import IntegratorStudy, SweepResult
 from cavity_env.experiments.summary import RECOVERY_THRESHOLD
-from cavity_env.physics.model import FloatArray, IntArray
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.experiments.summary import Summary, summarize
 from cavity_env.experiments.trace import PLAIN, SHAPE_PRESERVING, VARIANTS, PressSetup, Trace  # noqa: F401 (re-exported)
 from cavity_env.mesh import cap_vertices
@@ -32,7 +33,6 @@ from cavity_env.physics import (
     volume_ratio,
 )
 from cavity_env.physics.integrators import Integrator, make_integrator
-from cavity_env.physics.model import FloatArray
 from cavity_env.physics.simulator import resolve_backend
 from cavity_env.scene import BuiltScene, Scene, build_scene, load_scene
 

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.experiments.trace import PressSetup, Trace
-from cavity_env.physics.model import FloatArray
 
 RECOVERY_THRESHOLD = 0.01
 """Shape error (fraction of the bounding radius) under which a model counts as recovered."""

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics import Model
-from cavity_env.physics.model import FloatArray, IntArray
 
 PLAIN = "plain"
 SHAPE_PRESERVING = "shape_preserving"

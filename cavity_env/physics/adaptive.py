@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.integrators import Dynamics, IntegratorInfo, register
-from cavity_env.physics.model import FloatArray
 
 __all__ = ["AdaptiveRK", "AdaptiveStats", "StepLimitError"]
 

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.forces import enclosed_volume
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.physics.model import Model
 
 __all__ = [
     "enclosed_volume",

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cavity_env.physics.model import FloatArray, Model, signed_volume
+from cavity_env.arrays import FloatArray
+from cavity_env.physics.model import Model, signed_volume
 
 SHAPE_DAMPING_EPS = 1e-9
 """Below ``|dx| < SHAPE_DAMPING_EPS * bounding_radius`` the eq. 3 damping term is taken as zero.

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.arrays import FloatArray
+from cavity_env.physics.model import Model
 
 
 @dataclass(frozen=True)

@@ -36,9 +36,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.integrators import Dynamics, IntegratorInfo, register
 from cavity_env.physics.jacobians import Jacobians
-from cavity_env.physics.model import FloatArray
 
 __all__ = ["ImplicitEuler", "ImplicitStats", "SolverError"]
 

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.diagnostics import shape_error, volume_ratio
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.physics.model import Model
 
 if TYPE_CHECKING:
     from cavity_env.physics.kernels import Prepared

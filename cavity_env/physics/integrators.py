@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from cavity_env.physics.model import FloatArray
+from cavity_env.arrays import FloatArray
 
 AccelFn = Callable[[FloatArray, FloatArray], FloatArray]
 """``a(x, v)``: accelerations (B, N, 3) from positions and velocities (B, N, 3)."""

@@ -24,8 +24,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS, enclosed_volume, volume_gradient
-from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.physics.model import Model
 
 __all__ = ["Jacobians", "force_jacobians"]
 

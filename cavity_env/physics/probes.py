@@ -29,8 +29,9 @@ from typing import Literal
 import numba as nb
 import numpy as np
 
+from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.mesh import vertex_normals
-from cavity_env.physics.model import FloatArray, IntArray, Model
+from cavity_env.physics.model import Model
 
 ProbeMode = Literal["push", "grasp"]
 

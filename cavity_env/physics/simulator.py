@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.forces import acceleration
 from cavity_env.physics.guard import DEFAULT_LIMITS, GuardLimits
 from cavity_env.physics.inspection import Inspection, inspect_state
@@ -30,7 +31,7 @@ from cavity_env.physics.integrators import (
     Integrator,
     make_integrator,
 )
-from cavity_env.physics.model import FloatArray, Model, State
+from cavity_env.physics.model import Model, State
 
 if TYPE_CHECKING:
     from cavity_env.physics.kernels import Prepared

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics import Model, State, probes, step, unstable_mask
 from cavity_env.physics.adaptive import StepLimitError
 from cavity_env.physics.implicit import SolverError
 from cavity_env.physics.integrators import INTEGRATORS, make_integrator
-from cavity_env.physics.model import FloatArray
 from cavity_env.scene import BuiltScene, build_scene, load_scene
 
 RUN_BUDGET_S = 10.0

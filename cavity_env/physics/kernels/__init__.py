@@ -7,9 +7,10 @@ Euler or RK4 on a batch in place, in one call into compiled code; :func:`forces`
 total force so tests can hold it against :func:`cavity_env.physics.forces.total_force`;
 :func:`inspect` reads a batch once for the divergence guard's measures and the shape and volume
 diagnostics (:func:`cavity_env.physics.inspect_state`). Each takes a :class:`Prepared` or a
-:class:`~cavity_env.physics.Model` (then it prepares the arrays for that call only). Force terms, update formulas, constants
-rounded to the model dtype and the ``SHAPE_DAMPING_EPS`` convention are the reference's; only the order
-of floating-point sums differs (round-off).
+:class:`~cavity_env.physics.Model` (then it prepares the arrays for that call only).
+
+Force terms, update formulas, constants rounded to the model dtype and the ``SHAPE_DAMPING_EPS``
+convention are the reference's; only the order of floating-point sums differs (round-off).
 
 Layout (measured on 2 cores, ``benchmarks/results/physics.md``; :func:`layout` tells which one a batch
 gets):
@@ -45,9 +46,10 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS
 from cavity_env.physics.kernels import _core, _inspect
-from cavity_env.physics.model import FloatArray, Model
+from cavity_env.physics.model import Model
 
 SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
 """Integrators the kernel implements, by name -> scheme code."""
