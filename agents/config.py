@@ -3,8 +3,9 @@
 Precedence, lowest first: the field defaults of :class:`TrainConfig`, then the scene's file
 ``scenarios/agents/<scenario>.toml`` (hyper-parameters only: numbers, booleans and arrays of
 numbers, at the top level), then ``--set key=value`` pairs and explicit flags on the command line.
-An unknown key, a wrong type or an out-of-range value fails with the file (or ``--set``), the key
-and what is allowed.
+The fields declare doc, unit and range with :func:`cavity_env.scene.strict.spec`, and everything is
+loaded by the same strict loader as the scenes: an unknown key, a wrong type or an out-of-range value
+fails with the file (or ``--set``), the key, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from cavity_env.scene import DEFAULT_SCENARIO, scenario_dir, shipped_dir
+from cavity_env.scene import DEFAULT_SCENARIO, resolve_scenario, scenario_dir, shipped_dir
+from cavity_env.scene.strict import StrictError, convert_fields, spec, validate_fields
+from cavity_env.scene.strict import parse_sets as _parse_sets
 
 VEC_ENVS = ("native", "dummy", "subproc")
 POLICIES = ("MultiInputPolicy", "MlpPolicy")
@@ -32,9 +35,14 @@ STRING_FIELDS = (
     "device",
 )
 """Fields a scene's hyper-parameter file may not set: they choose what runs and where, not how it learns."""
+RUN_NAME_PATTERN = r"([A-Za-z0-9_-][A-Za-z0-9_.-]*(/[A-Za-z0-9_-][A-Za-z0-9_.-]*)*)?"
+"""``run_name``: empty, or a relative folder path whose parts start with a letter, digit, _ or - (so
+never ``..``, never absolute): the run folder stays inside ``out_dir``."""
+MAX_SEED = 2**31 - 1
+"""Largest training seed: env ``i`` gets ``seed + i``, and NumPy's legacy seeding (SB3) needs < 2**32."""
 
 
-class ConfigError(ValueError):
+class ConfigError(StrictError):
     """A configuration key or value that is not allowed; the message names where it came from."""
 
 
@@ -42,85 +50,147 @@ class ConfigError(ValueError):
 class TrainConfig:
     """Everything that decides a PPO training run; saved beside the model as ``config.toml``."""
 
-    scenario: str = DEFAULT_SCENARIO
-    """Scene name in ``scenarios/`` (or a path to a scene TOML file)."""
-    total_timesteps: int = 100_000
-    """Env steps to train for, summed over all envs."""
-    seed: int = 0
-    """Training seed: torch, the policy's action noise, and the envs (env ``i`` gets ``seed + i``)."""
-    n_envs: int = 8
-    """Envs stepped together in one vector env."""
-    vec_env: str = "native"
-    """Vector env: ``native`` (the batched core through ``agents.sb3_vec``), ``dummy`` (SB3's
-    ``DummyVecEnv`` of single envs, in process) or ``subproc`` (``SubprocVecEnv``, one process each)."""
-    policy: str = "MultiInputPolicy"
-    """SB3 policy: ``MultiInputPolicy`` on the Dict observation, or ``MlpPolicy`` on the flattened one."""
-    net_arch: tuple[int, ...] = (128, 128)
-    """Hidden layer widths, shared by the policy and value networks (separate weights)."""
-    activation: str = "tanh"
-    """Hidden activation: ``tanh`` or ``relu``."""
-    log_std_init: float = 0.0
-    """Initial log standard deviation of the Gaussian policy (0 = std 1 on the [-1, 1] action box)."""
-    learning_rate: float = 3e-4
-    """Adam step size at the start."""
-    lr_final_fraction: float = 1.0
-    """Step size at the end as a fraction of ``learning_rate``, reached linearly over the run
-    (1 = constant, 0 = linear decay to zero)."""
-    n_steps: int = 2048
-    """Env steps per env between updates (the rollout is ``n_steps * n_envs``)."""
-    batch_size: int = 64
-    """Minibatch size of each gradient step; should divide ``n_steps * n_envs``."""
-    n_epochs: int = 10
-    """Passes over each rollout."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """GAE bias-variance trade-off."""
-    clip_range: float = 0.2
-    """PPO's probability-ratio clip."""
-    ent_coef: float = 0.0
-    """Entropy bonus weight."""
-    vf_coef: float = 0.5
-    """Value loss weight."""
-    max_grad_norm: float = 0.5
-    """Gradient norm clip."""
-    target_kl: float = 0.0
-    """Stop an update's epochs early once the KL to the old policy exceeds this (0 = never)."""
-    use_sde: bool = False
-    """Generalised state-dependent exploration (gSDE): noise that is a function of the observation,
-    redrawn every ``sde_sample_freq`` steps, instead of fresh noise every step."""
-    sde_sample_freq: int = -1
-    """Steps between gSDE noise draws (-1: only at the start of each rollout)."""
-    normalize_obs: bool = True
-    """Normalise observations with running statistics (``VecNormalize``; saved with the model)."""
-    normalize_reward: bool = True
-    """Scale rewards by a running estimate of the discounted return's spread (``VecNormalize``)."""
-    clip_obs: float = 10.0
-    """Clip normalised observations to ``[-clip_obs, clip_obs]``."""
-    eval_freq: int = 10_000
-    """Env steps (all envs together) between periodic evaluations (0 = none)."""
-    eval_episodes: int = 30
-    """Episodes of each periodic evaluation, on the fixed evaluation seeds."""
-    checkpoint_freq: int = 50_000
-    """Env steps (all envs together) between checkpoints of model and normaliser (0 = none)."""
-    out_dir: str = "runs/agents"
-    """Where runs go: ``<out_dir>/<run_name>/``."""
-    run_name: str = ""
-    """Run folder name; empty means ``<scenario>/seed<seed>``."""
-    device: str = "cpu"
-    """Torch device; always ``cpu`` (small MLPs: a GPU would only add transfer time)."""
-    torch_threads: int = 1
-    """Torch intra-op threads (1: the env, not the network, is the cost; more threads fight it)."""
-    numba_threads: int = 1
-    """Threads of the physics kernels. One by default: on a shared 2-core machine a second thread per
-    process fights the other jobs (native batch of 8: ~2,500 env-steps per CPU-second with one
-    thread, ~900 with two)."""
-    progress_bar: bool = True
-    """Show SB3's progress bar (tqdm + rich) while training."""
-    verbose: int = 0
-    """SB3 verbosity (0 silent, 1 update tables)."""
+    scenario: str = spec(
+        DEFAULT_SCENARIO, doc="Scene name in ``scenarios/`` (or a path to a scene TOML file)."
+    )
+    total_timesteps: int = spec(
+        100_000, doc="Env steps to train for, summed over all envs.", unit="env steps", ge=1, le=1e12
+    )
+    seed: int = spec(
+        0,
+        doc="Training seed: torch, the policy's action noise, and the envs (env ``i`` gets ``seed + i``).",
+        ge=0,
+        le=MAX_SEED,
+    )
+    n_envs: int = spec(8, doc="Envs stepped together in one vector env.", ge=1, le=1024)
+    vec_env: str = spec(
+        "native",
+        doc="Vector env: ``native`` (the batched core through ``agents.sb3_vec``), ``dummy`` (SB3's"
+        " ``DummyVecEnv`` of single envs, in process) or ``subproc`` (``SubprocVecEnv``, one process each).",
+        choices=VEC_ENVS,
+    )
+    policy: str = spec(
+        "MultiInputPolicy",
+        doc="SB3 policy: ``MultiInputPolicy`` on the Dict observation, or ``MlpPolicy`` on the flattened"
+        " one.",
+        choices=POLICIES,
+    )
+    net_arch: tuple[int, ...] = spec(
+        (128, 128),
+        doc="Hidden layer widths (one or more), shared by the policy and value networks (separate weights).",
+        ge=1,
+        le=65_536,
+    )
+    activation: str = spec("tanh", doc="Hidden activation: ``tanh`` or ``relu``.", choices=ACTIVATIONS)
+    log_std_init: float = spec(
+        0.0,
+        doc="Initial log standard deviation of the Gaussian policy (0 = std 1 on the [-1, 1] action box).",
+        ge=-20.0,
+        le=5.0,
+    )
+    learning_rate: float = spec(3e-4, doc="Adam step size at the start.", ge=1e-8, le=1.0)
+    lr_final_fraction: float = spec(
+        1.0,
+        doc="Step size at the end as a fraction of ``learning_rate``, reached linearly over the run"
+        " (1 = constant, 0 = linear decay to zero).",
+        ge=0.0,
+        le=1.0,
+    )
+    n_steps: int = spec(
+        2048,
+        doc="Env steps per env between updates (the rollout is ``n_steps * n_envs``).",
+        unit="env steps",
+        ge=2,
+        le=1e7,
+    )
+    batch_size: int = spec(
+        64,
+        doc="Minibatch size of each gradient step; at most, and best a divisor of, ``n_steps * n_envs``.",
+        ge=2,
+        le=1e8,
+    )
+    n_epochs: int = spec(10, doc="Passes over each rollout.", ge=1, le=1000)
+    gamma: float = spec(0.99, doc="Discount factor.", ge=0.0, le=1.0)
+    gae_lambda: float = spec(0.95, doc="GAE bias-variance trade-off.", ge=0.0, le=1.0)
+    clip_range: float = spec(0.2, doc="PPO's probability-ratio clip.", ge=1e-4, le=10.0)
+    ent_coef: float = spec(0.0, doc="Entropy bonus weight.", ge=0.0, le=10.0)
+    vf_coef: float = spec(0.5, doc="Value loss weight.", ge=0.0, le=100.0)
+    max_grad_norm: float = spec(0.5, doc="Gradient norm clip.", ge=1e-6, le=1e6)
+    target_kl: float = spec(
+        0.0,
+        doc="Stop an update's epochs early once the KL to the old policy exceeds this (0 = never).",
+        ge=0.0,
+        le=100.0,
+    )
+    use_sde: bool = spec(
+        False,
+        doc="Generalised state-dependent exploration (gSDE): noise that is a function of the observation,"
+        " redrawn every ``sde_sample_freq`` steps, instead of fresh noise every step.",
+    )
+    sde_sample_freq: int = spec(
+        -1,
+        doc="Steps between gSDE noise draws (-1: only at the start of each rollout).",
+        unit="env steps",
+        ge=-1,
+        le=1e9,
+    )
+    normalize_obs: bool = spec(
+        True, doc="Normalise observations with running statistics (``VecNormalize``; saved with the model)."
+    )
+    normalize_reward: bool = spec(
+        True, doc="Scale rewards by a running estimate of the discounted return's spread (``VecNormalize``)."
+    )
+    clip_obs: float = spec(
+        10.0, doc="Clip normalised observations to ``[-clip_obs, clip_obs]``.", ge=1e-3, le=1e6
+    )
+    eval_freq: int = spec(
+        10_000,
+        doc="Env steps (all envs together) between periodic evaluations (0 = none).",
+        unit="env steps",
+        ge=0,
+        le=1e12,
+    )
+    eval_episodes: int = spec(
+        30, doc="Episodes of each periodic evaluation, on the fixed evaluation seeds.", ge=1, le=1e6
+    )
+    checkpoint_freq: int = spec(
+        50_000,
+        doc="Env steps (all envs together) between checkpoints of model and normaliser (0 = none).",
+        unit="env steps",
+        ge=0,
+        le=1e12,
+    )
+    out_dir: str = spec("runs/agents", doc="Where runs go: ``<out_dir>/<run_name>/``.")
+    run_name: str = spec(
+        "",
+        doc="Run folder under ``out_dir``, a relative path without ``..``; empty means"
+        " ``<scenario>/seed<seed>``.",
+        pattern=RUN_NAME_PATTERN,
+    )
+    device: str = spec(
+        "cpu",
+        doc="Torch device; always ``cpu`` (small MLPs: a GPU would only add transfer time).",
+        choices=("cpu",),
+    )
+    torch_threads: int = spec(
+        1,
+        doc="Torch intra-op threads (1: the env, not the network, is the cost; more threads fight it).",
+        ge=1,
+        le=256,
+    )
+    numba_threads: int = spec(
+        1,
+        doc="Threads of the physics kernels. One by default: on a shared 2-core machine a second thread"
+        " per process fights the other jobs (native batch of 8: ~2,500 env-steps per CPU-second with one"
+        " thread, ~900 with two).",
+        ge=1,
+        le=256,
+    )
+    progress_bar: bool = spec(True, doc="Show SB3's progress bar (tqdm + rich) while training.")
+    verbose: int = spec(0, doc="SB3 verbosity (0 silent, 1 update tables, 2 debug).", ge=0, le=2)
 
     def __post_init__(self) -> None:
+        validate_fields(self, source="TrainConfig", error=ConfigError)
         check(self, "TrainConfig")
 
     @property
@@ -150,113 +220,32 @@ class TrainConfig:
         return "\n".join(lines) + "\n"
 
 
-_RANGES: dict[str, tuple[float, float]] = {
-    "total_timesteps": (1, 1e12),
-    "n_envs": (1, 1024),
-    "learning_rate": (1e-8, 1.0),
-    "lr_final_fraction": (0.0, 1.0),
-    "n_steps": (2, 1e7),
-    "batch_size": (2, 1e8),
-    "n_epochs": (1, 1000),
-    "gamma": (0.0, 1.0),
-    "gae_lambda": (0.0, 1.0),
-    "clip_range": (1e-4, 10.0),
-    "ent_coef": (0.0, 10.0),
-    "vf_coef": (0.0, 100.0),
-    "max_grad_norm": (1e-6, 1e6),
-    "target_kl": (0.0, 100.0),
-    "log_std_init": (-20.0, 5.0),
-    "clip_obs": (1e-3, 1e6),
-    "eval_freq": (0, 1e12),
-    "eval_episodes": (1, 1e6),
-    "checkpoint_freq": (0, 1e12),
-    "torch_threads": (1, 256),
-    "numba_threads": (1, 256),
-    "sde_sample_freq": (-1, 1e9),
-    "verbose": (0, 2),
-}
-_CHOICES: dict[str, tuple[str, ...]] = {
-    "vec_env": VEC_ENVS,
-    "policy": POLICIES,
-    "activation": ACTIVATIONS,
-    "device": ("cpu",),
-}
-
-
 def check(config: TrainConfig, where: str) -> None:
-    """Raise :class:`ConfigError` for a value out of its range or choices."""
-    for key, (lo, hi) in _RANGES.items():
-        value = getattr(config, key)
-        if not lo <= value <= hi:
-            raise ConfigError(f"{where}: {key} = {value!r}: out of range; allowed {lo:g}..{hi:g}")
-    for key, choices in _CHOICES.items():
-        if getattr(config, key) not in choices:
-            raise ConfigError(f"{where}: {key} = {getattr(config, key)!r}: not one of {list(choices)}")
-    if not config.net_arch or any(w < 1 for w in config.net_arch):
-        raise ConfigError(f"{where}: net_arch = {list(config.net_arch)}: needs one or more widths >= 1")
+    """Raise :class:`ConfigError` for what one field's range cannot say (each field's own: the loader)."""
+    if not config.net_arch:
+        raise ConfigError(f"{where}: net_arch = []: needs one or more widths >= 1", ["net_arch"])
     if config.batch_size > config.rollout_size:
         raise ConfigError(
             f"{where}: batch_size = {config.batch_size}: larger than the rollout n_steps * n_envs ="
-            f" {config.rollout_size}"
+            f" {config.rollout_size}",
+            ["batch_size", "n_steps", "n_envs"],
+        )
+    name = config.scenario_name
+    if not name or name.startswith("."):
+        raise ConfigError(
+            f"{where}: scenario = {config.scenario!r}: its name {name!r} would name the run folder; give a"
+            " scene name or a .toml path",
+            ["scenario"],
         )
 
 
-def field_types() -> dict[str, Any]:
-    """Each field's type as a Python type (``tuple`` for ``net_arch``)."""
-    hints = {"int": int, "float": float, "str": str, "bool": bool, "tuple[int, ...]": tuple}
-    return {f.name: hints[str(f.type)] for f in fields(TrainConfig)}
+def parse_sets(pairs: Iterable[str]) -> dict[str, Any]:
+    """``["key=value", ...]`` from the command line as overrides of :class:`TrainConfig` fields.
 
-
-def _coerce(key: str, value: Any, where: str) -> Any:
-    """``value`` as field ``key``'s type; TOML/JSON ints are accepted for floats, nothing else converts."""
-    types = field_types()
-    if key not in types:
-        raise ConfigError(f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(types))}")
-    kind = types[key]
-    bad = ConfigError(f"{where}: {key} = {value!r}: expected {kind.__name__}")
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise bad
-        return value
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value:
-            raise bad
-        return int(value)
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise bad
-        return float(value)
-    if kind is tuple:
-        if not isinstance(value, list | tuple) or not all(
-            isinstance(v, int) and not isinstance(v, bool) for v in value
-        ):
-            raise ConfigError(f"{where}: {key} = {value!r}: expected an array of integers")
-        return tuple(int(v) for v in value)
-    if not isinstance(value, str):
-        raise bad
-    return value
-
-
-def parse_value(key: str, text: str) -> Any:
-    """A ``--set key=value`` string as field ``key``'s type (TOML syntax, bare words for strings)."""
-    types = field_types()
-    if types.get(key) is str:
-        return text
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        raise ConfigError(f"--set {key}={text}: not a TOML value") from None
-
-
-def parse_sets(pairs: list[str]) -> dict[str, Any]:
-    """``["key=value", ...]`` from the command line as typed overrides."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {pair}: expected key=value")
-        out[key.strip()] = parse_value(key.strip(), text.strip())
-    return out
+    The one ``--set`` parser of the house (:func:`cavity_env.scene.strict.parse_sets`): a TOML value, or
+    the bare text for a text field; keys and values are checked when the overrides are applied.
+    """
+    return _parse_sets(pairs, TrainConfig, error=ConfigError)
 
 
 def hyperparameter_file(scenario: str) -> Path | None:
@@ -281,30 +270,43 @@ def hyperparameter_file(scenario: str) -> Path | None:
     return None
 
 
+def _read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's table, or :class:`ConfigError` naming the file."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: a folder, not a config file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+
+
+def _convert(overrides: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """``overrides`` as :class:`TrainConfig` field values, checked by the strict loader."""
+    return convert_fields(TrainConfig, overrides, source=where, error=ConfigError)
+
+
 def read_hyperparameters(path: Path) -> dict[str, Any]:
     """A scene's hyper-parameter file as checked overrides (hyper-parameters only, see the module)."""
-    with open(path, "rb") as f:
-        try:
-            data = tomllib.load(f)
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    out = {}
-    for key, value in data.items():
+    data = _read_toml(path)
+    for key in data:
         if key in STRING_FIELDS:
             raise ConfigError(
-                f"{path}: {key}: a hyper-parameter file holds numbers only; set {key} on the command line"
+                f"{path}: {key}: a hyper-parameter file holds numbers only; set {key} on the command line",
+                [key],
             )
-        out[key] = _coerce(key, value, str(path))
-    return out
+    return _convert(data, str(path))
 
 
 def apply(config: TrainConfig, overrides: Mapping[str, Any], where: str) -> TrainConfig:
     """A new config with ``overrides`` applied, each checked against its field's type and range."""
-    typed = {key: _coerce(key, value, where) for key, value in overrides.items()}
+    typed = _convert(overrides, where)
     try:
         new = dataclasses.replace(config, **typed)
     except ConfigError as err:
-        raise ConfigError(f"{where}: {str(err).removeprefix('TrainConfig: ')}") from None
+        raise ConfigError(f"{where}: {str(err).removeprefix('TrainConfig: ')}", err.keys) from None
     return new
 
 
@@ -318,12 +320,14 @@ def load_config(
     """
     overrides = dict(overrides or {})
     scenario = overrides.pop("scenario", None) or scenario
+    if scenario:
+        resolve_scenario(scenario)  # an unknown scene fails here, naming the ones there are
     if config_file is not None:
         config = load_resolved(config_file)
         if scenario:
             config = apply(config, {"scenario": scenario}, "command line")
     else:
-        config = TrainConfig(scenario=scenario or DEFAULT_SCENARIO)
+        config = apply(TrainConfig(), {"scenario": scenario or DEFAULT_SCENARIO}, "command line")
         path = hyperparameter_file(config.scenario)
         if path is not None:
             config = apply(config, read_hyperparameters(path), str(path))
@@ -332,9 +336,7 @@ def load_config(
 
 def load_config_file(path: Path) -> dict[str, Any]:
     """Every key of a resolved ``config.toml`` (as :meth:`TrainConfig.to_toml` writes it), checked."""
-    with open(path, "rb") as f:
-        data = tomllib.load(f)
-    return {key: _coerce(key, value, str(path)) for key, value in data.items()}
+    return _convert(_read_toml(path), str(path))
 
 
 def load_resolved(path: Path) -> TrainConfig:

@@ -12,6 +12,9 @@ last stdout line is one JSON object (:data:`JSON_KEYS`; other tools read it, so 
 ever grow)::
 
     python -m agents.evaluate --scenario sphere --policy expert --episodes 50 --json
+
+Bad input (an unknown scene or policy, a missing model, an episode count or seed out of range, an
+output path that is a folder) is one line on stderr and exit status 2, found before any episode runs.
 """
 
 from __future__ import annotations
@@ -22,15 +25,22 @@ import math
 import sys
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from agents.config import ConfigError, load_resolved
 from agents.curves import episodes_to_success, read_curve
 from agents.envs import make_env
-from agents.policies import Policy, make_policy, resolve_run
-from cavity_env.scene import DEFAULT_SCENARIO
+from agents.policies import REFERENCE_POLICIES, Policy, make_policy, resolve_run
+from cavity_env.cli import USER_ERRORS, ArgumentParser, report_error
+from cavity_env.scene import DEFAULT_SCENARIO, load_scene
+
+PROG = "python -m agents.evaluate"
+MAX_EPISODES = 1_000_000
+"""Most episodes of one evaluation."""
 
 EVAL_SEED = 1_000_000
 """First evaluation seed; episode ``i`` uses ``EVAL_SEED + i``."""
@@ -186,8 +196,39 @@ def training_episodes(policy_spec: str) -> float | None:
     return episodes_to_success(read_curve(curve))
 
 
+def check_arguments(policy_spec: str, scenario: str, episodes: int, seed: int) -> None:
+    """Refuse what would fail (or mislead) only once episodes run: raises ConfigError or SceneError."""
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ConfigError(f"--episodes {episodes}: out of range; allowed: 1..{MAX_EPISODES}")
+    if seed < 0:
+        raise ConfigError(f"--seed {seed}: out of range; allowed: >= 0 (episode i resets with seed + i)")
+    scene = load_scene(scenario)  # an unknown or invalid scene, named
+    if policy_spec.startswith("ppo:"):
+        path = policy_spec.removeprefix("ppo:")
+        try:
+            files = resolve_run(path)
+        except FileNotFoundError as err:
+            raise ConfigError(f"--policy {policy_spec}: {err}") from None
+        trained = None if files.config is None else load_resolved(files.config).scenario_name
+        if trained is not None and trained != scene.name:
+            raise ConfigError(f"--policy {policy_spec}: trained on scenario {trained!r}, not {scene.name!r}")
+    elif policy_spec not in REFERENCE_POLICIES:
+        raise ConfigError(f"--policy {policy_spec!r}: expected ppo:PATH or one of {list(REFERENCE_POLICIES)}")
+
+
+def _check_output(path: str | None) -> None:
+    """Refuse an ``--episodes-out`` that is a folder or lies in no folder, before the episodes run."""
+    if path is None:
+        return
+    out = Path(path)
+    if out.is_dir():
+        raise ConfigError(f"--episodes-out {path!r}: a folder, not a file")
+    if not out.parent.is_dir():
+        raise ConfigError(f"--episodes-out {path!r}: the folder {str(out.parent)!r} does not exist")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scene name (default: %(default)s)")
     p.add_argument(
         "--policy", required=True, help="ppo:PATH (run folder or model .zip), random, zero or expert"
@@ -202,14 +243,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
     args = _parser().parse_args(argv)
-    if args.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
     try:
+        check_arguments(args.policy, args.scenario, args.episodes, args.seed)
+        _check_output(args.episodes_out)
         summary, results = evaluate(args.policy, args.scenario, args.episodes, args.seed)
-    except (FileNotFoundError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:  # bad input; a bug keeps its traceback
+        return report_error(PROG, err)
     if args.episodes_out:
         with open(args.episodes_out, "w") as f:
             json.dump([asdict(e) for e in results], f, indent=1)

@@ -14,13 +14,16 @@
   (success rate and goal error against env steps, mean over seeds with a min-max band, from the
   periodic evaluations on the first ``eval_episodes`` evaluation seeds; the reference lines are on
   those same episodes).
+
+Bad input (an unknown scene, a runs folder that is missing or a file, an output folder that is a file,
+an episode count or target out of range) is one line on stderr and exit status 2, before anything runs.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import re
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -28,8 +31,14 @@ from typing import Any
 
 import numpy as np
 
+from agents.config import ConfigError
 from agents.curves import episodes_to_success, read_curve
-from agents.evaluate import EVAL_SEED, evaluate
+from agents.evaluate import EVAL_SEED, MAX_EPISODES, evaluate
+from cavity_env.cli import USER_ERRORS, ArgumentParser, out_dir, report_error
+from cavity_env.scene import load_scene
+from cavity_env.scene.spec import NAME_PATTERN
+
+PROG = "python -m agents.report"
 
 REFERENCES = ("expert", "random", "zero")
 SCENARIO_ORDER = ("sphere", "stomach", "colon", "balloon")
@@ -245,9 +254,26 @@ def _strip(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{**s, "ppo": [{k: v for k, v in r.items() if k != "curve"} for r in s["ppo"]]} for s in results]
 
 
+def check_arguments(runs: Path, names: list[str], episodes: int, target: float) -> None:
+    """Refuse bad arguments before any evaluation runs (ConfigError or SceneError, naming them)."""
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ConfigError(f"--episodes {episodes}: out of range; allowed: 1..{MAX_EPISODES}")
+    if not 0.0 < target <= 1.0:
+        raise ConfigError(f"--target {target:g}: out of range; allowed: > 0 and <= 1 (a success rate)")
+    if not runs.is_dir():
+        problem = "a file, not a folder" if runs.exists() else "no such folder"
+        raise ConfigError(f"--runs {str(runs)!r}: {problem} (the folder of trained runs)")
+    for name in names:
+        if re.fullmatch(NAME_PATTERN, name) is None:  # it names a folder under --runs
+            raise ConfigError(
+                f"--scenarios {name!r}: not a scene name; allowed: text matching {NAME_PATTERN}"
+            )
+        load_scene(name)  # an unknown scene fails now, naming the available ones
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
-    p = argparse.ArgumentParser(prog="python -m agents.report", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--runs", type=Path, default=Path("runs/agents"), help="folder of runs (default %(default)s)"
     )
@@ -258,16 +284,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--header", default="", help="text above the tables (budgets, machine, commands)")
     p.add_argument("--refresh", action="store_true", help="re-evaluate even where a cached result exists")
     args = p.parse_args(argv)
-    names = args.scenarios or [n for n in SCENARIO_ORDER if (args.runs / n).is_dir()]
-    results = []
-    for name in names:
-        print(f"{name}:", file=sys.stderr, flush=True)
-        results.append(summarize_scenario(args.runs, name, args.episodes, args.target, args.refresh))
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        names = args.scenarios or [n for n in SCENARIO_ORDER if (args.runs / n).is_dir()]
+        check_arguments(args.runs, names, args.episodes, args.target)
+        out = out_dir("--out", args.out)
+        results = []
+        for name in names:
+            print(f"{name}:", file=sys.stderr, flush=True)
+            results.append(summarize_scenario(args.runs, name, args.episodes, args.target, args.refresh))
+    except USER_ERRORS as err:  # bad input; a bug keeps its traceback
+        return report_error(PROG, err)
     table = markdown(results, args.header)
-    (args.out / "agents.md").write_text(table + "\n")
-    (args.out / "agents.json").write_text(json.dumps(_strip(results), indent=1) + "\n")
-    plot_curves(results, args.out / "agents_curve.png")
+    (out / "agents.md").write_text(table + "\n")
+    (out / "agents.json").write_text(json.dumps(_strip(results), indent=1) + "\n")
+    plot_curves(results, out / "agents_curve.png")
     print(table)
     return 0
 

@@ -13,6 +13,11 @@ The config is resolved by :func:`agents.config.load_config` (defaults, the scene
 * ``metadata.json``: versions, seeds, wall-clock and CPU time, env steps per second, final evaluation.
 
 ``--resume RUN`` continues a run (its folder or a checkpoint ``.zip``) to ``--timesteps`` in total.
+
+Bad input (a config key or value, an unknown scene, a file where the run folder should go, a finished
+run without ``--force``) is one line on stderr and exit status 2, found before any folder is made; a
+run folder this command made is removed again if setting up the run fails. A run that fails while
+training keeps its folder (its checkpoints are what ``--resume`` continues from).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import json
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -29,6 +35,9 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import ConfigError, TrainConfig, load_config, parse_sets
+from cavity_env.cli import USER_ERRORS, ArgumentParser, report_error
+
+PROG = "python -m agents.train"
 
 
 def _cpu_s() -> float:
@@ -130,8 +139,39 @@ def write_config(config: TrainConfig, run_dir: Path) -> None:
     (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
 
 
+def resolve_resume(path: Path) -> Any:
+    """The files of the run ``--resume`` names (:func:`agents.policies.resolve_run`), or ConfigError."""
+    from agents.policies import resolve_run
+
+    try:
+        return resolve_run(path)
+    except FileNotFoundError as err:
+        raise ConfigError(f"--resume {path}: {err}") from None
+
+
+def _first_missing(run_dir: Path, config: TrainConfig) -> Path | None:
+    """The outermost folder of ``run_dir`` that does not exist yet (None if it does); a file in the way
+    is refused."""
+    missing = None
+    for folder in (run_dir, *run_dir.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise ConfigError(
+                    f"run folder {str(run_dir)!r}: {str(folder)!r} is a file, not a folder (out_dir ="
+                    f" {config.out_dir!r}, run_name = {config.run_name!r})",
+                    ["out_dir", "run_name"],
+                )
+            return missing
+        missing = folder
+    return missing
+
+
 def train(config: TrainConfig, resume: Path | None = None, force: bool = False) -> dict[str, Any]:
-    """Run PPO as ``config`` says; returns the metadata written to ``metadata.json``."""
+    """Run PPO as ``config`` says; returns the metadata written to ``metadata.json``.
+
+    Everything that can be checked is checked before the run folder is made (the envs are built
+    first); a folder made here is removed again if the set-up after it fails.
+    """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
@@ -140,48 +180,56 @@ def train(config: TrainConfig, resume: Path | None = None, force: bool = False) 
     from agents.callbacks import FixedSeedEval
     from agents.envs import make_env, make_vec_env, normalize
     from agents.evaluate import EVAL_SEED
-    from agents.policies import resolve_run
 
     torch.set_num_threads(config.torch_threads)
     import numba
 
     numba.set_num_threads(min(config.numba_threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     run_dir = config.run_dir
+    created = _first_missing(run_dir, config)
     if resume is None and (run_dir / "model.zip").exists() and not force:
-        raise FileExistsError(
-            f"{run_dir} already holds a trained model; pass --force to overwrite or --resume"
+        raise ConfigError(f"{run_dir} already holds a trained model; pass --force to overwrite or --resume")
+    files = None if resume is None else resolve_resume(resume)
+    venv = make_vec_env(config)  # a scene that does not build fails here, before any folder exists
+    eval_env = None
+    try:
+        eval_env = make_env(config.scenario)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_config(config, run_dir)
+        previous: dict[str, Any] = {}
+        if files is not None:
+            if files.normalizer is not None:
+                venv = VecNormalize.load(str(files.normalizer), venv)
+            model = PPO.load(files.model, env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
+            meta_path = run_dir / "metadata.json"
+            previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        else:
+            model = build_model(config, normalize(config, venv))
+        evaluator = FixedSeedEval(
+            eval_env,
+            run_dir,
+            config.scenario_name,
+            config.eval_freq,
+            config.eval_episodes,
+            start_episodes=int(previous.get("training_episodes", 0)),
+            start_wall_s=float(previous.get("train_wall_s", 0.0)),
         )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_config(config, run_dir)
-
-    venv = make_vec_env(config)
-    previous: dict[str, Any] = {}
-    if resume is not None:
-        files = resolve_run(resume)
-        if files.normalizer is not None:
-            venv = VecNormalize.load(str(files.normalizer), venv)
-        model = PPO.load(files.model, env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
-        meta_path = run_dir / "metadata.json"
-        previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    else:
-        model = build_model(config, normalize(config, venv))
-    eval_env = make_env(config.scenario)
-    evaluator = FixedSeedEval(
-        eval_env,
-        run_dir,
-        config.scenario_name,
-        config.eval_freq,
-        config.eval_episodes,
-        start_episodes=int(previous.get("training_episodes", 0)),
-        start_wall_s=float(previous.get("train_wall_s", 0.0)),
-    )
-    callbacks: list[BaseCallback] = [evaluator]
-    if config.checkpoint_freq > 0:
-        # CheckpointCallback counts calls (one per vector step), so divide the env-step period by n_envs.
-        every = max(1, config.checkpoint_freq // config.n_envs)
-        callbacks.append(
-            CheckpointCallback(every, str(run_dir / "checkpoints"), name_prefix="rl", save_vecnormalize=True)
-        )
+        callbacks: list[BaseCallback] = [evaluator]
+        if config.checkpoint_freq > 0:
+            # CheckpointCallback counts calls (one per vector step), so divide the env-step period by n_envs.
+            every = max(1, config.checkpoint_freq // config.n_envs)
+            callbacks.append(
+                CheckpointCallback(
+                    every, str(run_dir / "checkpoints"), name_prefix="rl", save_vecnormalize=True
+                )
+            )
+    except BaseException:
+        venv.close()
+        if eval_env is not None:
+            eval_env.close()
+        if created is not None:
+            shutil.rmtree(created, ignore_errors=True)  # leave no half-made run behind
+        raise
     remaining = config.total_timesteps - model.num_timesteps
     wall0, cpu0, steps0 = time.perf_counter(), _cpu_s(), model.num_timesteps
     if remaining > 0:
@@ -232,7 +280,7 @@ def train(config: TrainConfig, resume: Path | None = None, force: bool = False) 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", help="scene name (default: sphere, or the --config file's)")
     p.add_argument("--timesteps", type=int, help="total env steps (total_timesteps)")
     p.add_argument("--seed", type=int, help="training seed")
@@ -265,9 +313,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         overrides["progress_bar"] = False
     config_file = args.config
     if args.resume is not None and config_file is None:
-        from agents.policies import resolve_run
-
-        config_file = resolve_run(args.resume).config
+        config_file = resolve_resume(args.resume).config
     return load_config(args.scenario, overrides, config_file)
 
 
@@ -277,9 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = config_from_args(args)
         meta = train(config, resume=args.resume, force=args.force)
-    except (ConfigError, FileExistsError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:  # bad input (ConfigError, SceneError, MeshError); a bug keeps its traceback
+        return report_error(PROG, err)
     final = meta["final_eval"]
     print(
         f"{meta['scenario']} seed {meta['seed']}: {meta['timesteps']} steps in {meta['train_wall_s']:.0f} s"

@@ -1,26 +1,60 @@
 """The ``cavity-env`` command: the paper's press-release experiment, its force sweep and integrator table.
 
-A thin argparse layer over :mod:`cavity_env.experiments`: it parses arguments, runs the experiment,
-prints tables on stdout (progress on stderr) and writes CSV, PNG and markdown files. With ``--json``
-the last line of stdout is one JSON object of summary figures.
+A thin argparse layer over :mod:`cavity_env.experiments`: it parses and checks arguments, runs the
+experiment, prints tables on stdout (progress on stderr) and writes CSV, PNG and markdown files,
+only inside ``--out`` (each named after the scene, whose ``name`` the schema restricts to a safe
+identifier). With ``--json`` the last line of stdout is one JSON object of summary figures.
+
+Errors: bad input (an argument, a scene, an override, a mesh file) is one line on stderr and exit
+status 2. Only the project's own error types are caught for that (:data:`USER_ERRORS`); anything else
+is a bug and keeps its traceback. The agents' commands share this plumbing (:class:`ArgumentParser`,
+:func:`report_error`) and the one ``--set`` parser, :func:`cavity_env.scene.strict.parse_sets`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
+
+from cavity_env.mesh import MeshError
+from cavity_env.scene import Scene, SceneError, StrictError, load_scene, parse_sets
 
 DEMO_SCENARIO = "press_sphere"
 """The default experiment scene (the demo's)."""
 
 SWEEP_SCENARIOS = ("press_sphere", "press_stomach")
+
+USER_ERRORS: tuple[type[Exception], ...] = (StrictError, MeshError)
+"""What a command reports as bad input (one line, status 2): the strict loader's errors (SceneError,
+agents' ConfigError, argument errors) and the mesh layer's. Nothing broader: a bug keeps its traceback."""
+
+MAX_REFINE = 50
+"""Most bisection steps of ``sweep --refine`` (50 halvings of a log-force bracket exhaust a float)."""
+
+
+class ArgumentError(StrictError):
+    """A command-line argument that is not allowed; the message names the option, value and range."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (``prog: error: ...``) and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``message`` as one line (with a pointer to ``--help``) and exit with status 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def report_error(prog: str, err: BaseException) -> int:
+    """Print ``err`` as one line on stderr, prefixed by ``prog``; return the exit status 2."""
+    print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+    return 2
 
 
 def _log(message: str) -> None:
@@ -28,53 +62,96 @@ def _log(message: str) -> None:
 
 
 def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs, the value read as a TOML value (a bare word is taken as a string)."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE, e.g. press.force_n=1.0")
-        try:
-            out[key] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = text
-    return out
+    """``KEY=VALUE`` pairs as scene overrides (the one ``--set`` parser, typed by the scene schema)."""
+    return parse_sets(pairs, Scene, error=ArgumentError)
 
 
-def _stem(scenario: str) -> str:
-    return Path(scenario).stem
+def check_number(
+    option: str, value: float, *, gt: float | None = None, le: float | None = None, unit: str = ""
+) -> None:
+    """Refuse an option's value outside ``(gt, le]``, naming the option, the value and the range."""
+    suffix = f" {unit}" if unit else ""
+    if not math.isfinite(value) or (gt is not None and not value > gt):
+        parts = [
+            f"> {gt:g}{suffix}" if gt is not None else "",
+            f"<= {le:g}{suffix}" if le is not None else "",
+        ]
+        allowed = " and ".join(part for part in parts if part) or "a finite number"
+        raise ArgumentError(f"{option} {value:g}: out of range; allowed: {allowed}")
+    if le is not None and not value <= le:
+        raise ArgumentError(f"{option} {value:g}: too large; the limit is {le:g}{suffix}")
 
 
-def press_release(args: argparse.Namespace, out_dir: Path) -> dict[str, Any]:
+def out_dir(option: str, path: str | Path) -> Path:
+    """The output folder ``path``, made if needed; an existing file there (or above) is refused."""
+    folder = Path(path)
+    for above in (folder, *folder.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise ArgumentError(f"{option} {str(folder)!r}: {str(above)!r} is a file, not a folder")
+            break
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ArgumentError(f"{option} {str(folder)!r}: cannot make the folder: {err.strerror}") from err
+    return folder
+
+
+def output_file(folder: Path, name: str) -> Path:
+    """``folder / name`` for a plain file name (no separator, no leading dot): never outside ``folder``."""
+    if Path(name).name != name or name.startswith(".") or "\\" in name:
+        raise SceneError(f"output file name {name!r} is not a plain file name inside {str(folder)!r}")
+    return folder / name
+
+
+def _press_scene(scenario: str, overrides: dict[str, Any]) -> Scene:
+    """The scene of a press-release run, refused here (not mid-run) when it cannot run one."""
+    scene = load_scene(scenario, overrides)
+    if scene.press is None:
+        raise SceneError(
+            f"{scene.source}: the press-release experiment needs a [press] table (scenes with one:"
+            f" {', '.join(SWEEP_SCENARIOS)})"
+        )
+    if scene.material.ks_shape <= 0.0:
+        raise SceneError(
+            f"{scene.source}: [material] ks_shape = {scene.material.ks_shape:g}: must be > 0 for this"
+            " experiment, which compares the model with shape-preserving springs to the one without"
+        )
+    return scene
+
+
+def press_release(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     """Run both models, write CSV, PNGs and the markdown table; return the JSON summary."""
     from cavity_env.experiments import plots, report, run_press_release
 
     overrides = _overrides(args.set)
+    _press_scene(args.scenario, overrides)
     result = run_press_release(args.scenario, overrides, backend=args.backend, log=_log)
     name = result.setup.name
-    csv_path = report.write_timeseries_csv(result, out_dir / f"{name}_timeseries.csv")
+    csv_path = report.write_timeseries_csv(result, output_file(folder, f"{name}_timeseries.csv"))
     files = {"csv": str(csv_path)}
     if not args.no_plots:
-        files["curves_png"] = str(plots.plot_curves(result, out_dir / f"{name}_curves.png"))
-        files["snapshots_png"] = str(plots.plot_snapshots(result, out_dir / f"{name}_snapshots.png"))
+        files["curves_png"] = str(plots.plot_curves(result, output_file(folder, f"{name}_curves.png")))
+        files["snapshots_png"] = str(
+            plots.plot_snapshots(result, output_file(folder, f"{name}_snapshots.png"))
+        )
     table = report.summary_table(result)
     header = report.setup_line(result)
-    md = out_dir / f"{name}_summary.md"
+    md = output_file(folder, f"{name}_summary.md")
     md.write_text(f"{header}\n\n{table}\n")
     files["table_md"] = str(md)
     print(header)
     print(table)
     summary = report.summary_json(result, overrides=overrides, files=files)
-    (out_dir / f"{name}_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    output_file(folder, f"{name}_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
 def cmd_press_release(args: argparse.Namespace) -> int:
     """``press-release``: the experiment on one scene."""
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    summary = press_release(args, out_dir)
-    print(f"wrote {out_dir}/")
+    folder = out_dir("--out", args.out)
+    summary = press_release(args, folder)
+    print(f"wrote {folder}/")
     if args.json:
         print(json.dumps(summary))
     return 0
@@ -83,28 +160,43 @@ def cmd_press_release(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     """``demo``: press-release on the default experiment scene, outputs to ./out/demo (or a tmp dir)."""
     started = time.perf_counter()
-    out_dir = Path(args.out) if args.out else Path("out") / "demo"
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        out_dir = Path(tempfile.mkdtemp(prefix="cavity-env-demo-"))
+    if args.out:
+        folder = out_dir("--out", args.out)
+    else:
+        try:
+            folder = out_dir("--out", Path("out") / "demo")
+        except ArgumentError:  # a read-only checkout, or a file named out: the demo still runs
+            folder = Path(tempfile.mkdtemp(prefix="cavity-env-demo-"))
     args.scenario, args.set, args.no_plots = DEMO_SCENARIO, [], False
     print("The paper's experiment: press a supported sphere for 2 s, release, compare both models.")
-    press_release(args, out_dir)
-    print(f"outputs (CSV, curves and snapshot PNGs, table) in {out_dir.resolve()}/")
+    press_release(args, folder)
+    print(f"outputs (CSV, curves and snapshot PNGs, table) in {folder.resolve()}/")
     print(f"done in {time.perf_counter() - started:.1f} s")
     return 0
+
+
+def _check_forces(forces: Sequence[float]) -> None:
+    from cavity_env.scene.spec import PressSpec
+
+    limit = PressSpec.__dataclass_fields__["force_n"].metadata["le"]
+    for force in forces:
+        check_number("--forces", force, gt=0.0, le=limit, unit="N ([press] force_n)")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``sweep``: residual shape error against force and the critical force, per scene."""
     from cavity_env.experiments import force_sweep, plots, report
 
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _check_forces(args.forces)
+    if not 0 <= args.refine <= MAX_REFINE:
+        raise ArgumentError(f"--refine {args.refine}: out of range; allowed: 0..{MAX_REFINE} bisection steps")
     overrides = _overrides(args.set)
+    scenarios = args.scenario or SWEEP_SCENARIOS
+    for scenario in scenarios:
+        _press_scene(scenario, overrides)
+    folder = out_dir("--out", args.out)
     results = []
-    for scenario in args.scenario or SWEEP_SCENARIOS:
+    for scenario in scenarios:
         _log(f"sweep {scenario}: forces {args.forces} N, then {args.refine} bisection steps")
         res = force_sweep(
             scenario, args.forces, overrides, refine=args.refine, backend=args.backend, log=_log
@@ -113,15 +205,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         table = report.sweep_table(res)
         print(f"\n{res.scene}: residual shape error 4 s after release against press force\n")
         print(table)
-        (out_dir / f"sweep_{res.scene}.md").write_text(table + "\n")
+        output_file(folder, f"sweep_{res.scene}.md").write_text(table + "\n")
     critical = report.critical_table(results)
     print("\ncritical force of the plain model (smallest press after which it does not recover to 1 %)\n")
     print(critical)
-    (out_dir / "critical_forces.md").write_text(critical + "\n")
-    report.write_sweep_csv(results, out_dir / "sweep.csv")
+    output_file(folder, "critical_forces.md").write_text(critical + "\n")
+    report.write_sweep_csv(results, output_file(folder, "sweep.csv"))
     if not args.no_plots:
-        plots.plot_sweep(results, out_dir / "sweep.png")
-    print(f"wrote {out_dir}/")
+        plots.plot_sweep(results, output_file(folder, "sweep.png"))
+    print(f"wrote {folder}/")
     if args.json:
         print(
             json.dumps(
@@ -142,13 +234,29 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_steps(dt_ms: Sequence[float], scene: Scene) -> None:
+    """Each ``--dt-ms`` within the schema's ``[simulation] dt_s`` range and dividing the press."""
+    from cavity_env.scene.spec import SimulationSpec
+
+    limit_ms = SimulationSpec.__dataclass_fields__["dt_s"].metadata["le"] * 1e3
+    for ms in dt_ms:
+        check_number("--dt-ms", ms, gt=0.0, le=limit_ms, unit="ms ([simulation] dt_s)")
+        press = scene.press
+        dt = ms * 1e-3
+        if press is not None and abs(round(press.press_s / dt) * dt - press.press_s) > 1e-9 * press.press_s:
+            raise ArgumentError(
+                f"--dt-ms {ms:g}: does not divide the press of {press.press_s:g} s ([press] press_s), so the"
+                " release would fall between steps"
+            )
+
+
 def cmd_integrators(args: argparse.Namespace) -> int:
     """``integrators``: the experiment across integrators and steps (the paper's case for RK4)."""
     from cavity_env.experiments import integrator_study, plots, report
 
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
     overrides = _overrides(args.set)
+    _check_steps(args.dt_ms, _press_scene(args.scenario, overrides))
+    folder = out_dir("--out", args.out)
     dts = [ms * 1e-3 for ms in args.dt_ms]
     study = integrator_study(
         args.scenario,
@@ -165,11 +273,11 @@ def cmd_integrators(args: argparse.Namespace) -> int:
         f" {study.reference_dt_s * 1e3:g} ms, in bounding radii\n"
     )
     print(table)
-    (out_dir / f"integrators_{study.scene}.md").write_text(table + "\n")
-    report.write_integrator_csv(study, out_dir / f"integrators_{study.scene}.csv")
+    output_file(folder, f"integrators_{study.scene}.md").write_text(table + "\n")
+    report.write_integrator_csv(study, output_file(folder, f"integrators_{study.scene}.csv"))
     if not args.no_plots:
-        plots.plot_integrators(study, out_dir / f"integrators_{study.scene}.png")
-    print(f"wrote {out_dir}/")
+        plots.plot_integrators(study, output_file(folder, f"integrators_{study.scene}.png"))
+    print(f"wrote {folder}/")
     if args.json:
         rows = [
             {
@@ -197,13 +305,13 @@ def _common(p: argparse.ArgumentParser, out: str | None) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``cavity-env``."""
     from cavity_env.experiments.press_release import SHAPE_PRESERVING, VARIANTS
-    from cavity_env.experiments.studies import DEFAULT_DTS_S, DEFAULT_FORCES_N
+    from cavity_env.experiments.studies import DEFAULT_DTS_S, DEFAULT_FORCES_N, registered_integrators
 
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="cavity-env",
         description="The paper's press-release experiment on both models, a force sweep, integrators.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     setters = {"action": "append", "default": [], "metavar": "KEY=VALUE"}
     set_help = "override a scene key, e.g. press.force_n=1.0 (repeatable)"
 
@@ -223,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario", action="append", help=f"scene (repeatable; default {', '.join(SWEEP_SCENARIOS)})"
     )
     p.add_argument("--forces", type=float, nargs="+", default=list(DEFAULT_FORCES_N), help="press forces, N")
-    p.add_argument("--refine", type=int, default=4, help="bisection steps on the critical force")
+    p.add_argument(
+        "--refine", type=int, default=4, help=f"bisection steps on the critical force (0..{MAX_REFINE})"
+    )
     p.add_argument("--set", help=set_help, **setters)  # type: ignore[arg-type]
     p.add_argument("--no-plots", action="store_true", help="skip the PNG")
     _common(p, "out/sweep")
@@ -234,7 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dt-ms", type=float, nargs="+", default=[dt * 1e3 for dt in DEFAULT_DTS_S], help="steps, ms"
     )
-    p.add_argument("--integrators", nargs="+", default=None, help="integrators (default: all registered)")
+    p.add_argument(
+        "--integrators",
+        nargs="+",
+        default=None,
+        choices=registered_integrators(),
+        help="integrators (default: all registered)",
+    )
     p.add_argument("--variant", choices=VARIANTS, default=SHAPE_PRESERVING, help="which model")
     p.add_argument("--set", help=set_help, **setters)  # type: ignore[arg-type]
     p.add_argument("--no-plots", action="store_true", help="skip the PNG")
@@ -248,7 +364,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ValueError as err:
-        # A bad scene, override or argument (SceneError is one) is the user's to fix: no traceback.
-        print(f"cavity-env: {err}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as err:  # a bad scene, override, mesh file or argument: the user's to fix
+        return report_error("cavity-env", err)

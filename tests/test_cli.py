@@ -1,0 +1,159 @@
+"""``cavity-env``: every bad input is one line on stderr and exit status 2; outputs stay inside --out."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cavity_env.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _refused(capsys: pytest.CaptureFixture[str], args: list[str], *parts: str) -> str:
+    """Run the command; assert status 2 and a one-line message holding every part (no traceback)."""
+    try:
+        code = main(args)
+    except SystemExit as exit_:  # argparse's own usage errors
+        code = int(exit_.code or 0)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("cavity-env") and err.count("\n") == 1 and "Traceback" not in err, err
+    for part in parts:
+        assert part in err, f"{part!r} not in {err!r}"
+    return err
+
+
+@pytest.mark.parametrize("command", ["press-release", "sweep", "integrators"])
+def test_output_path_that_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str) -> None:
+    """An existing file as --out (or above it) was a FileExistsError traceback."""
+    target = tmp_path / "taken"
+    target.write_text("not a folder\n")
+    _refused(capsys, [command, "--out", str(target)], f"--out '{target}'", "is a file, not a folder")
+    _refused(capsys, [command, "--out", str(target / "below")], f"'{target}' is a file, not a folder")
+
+
+@pytest.mark.parametrize(
+    ("dt_ms", "parts"),
+    [
+        ("0", ("--dt-ms 0: out of range; allowed: > 0 ms ([simulation] dt_s) and <= 100 ms",)),
+        ("-1", ("--dt-ms -1: out of range",)),
+        ("nan", ("--dt-ms nan: out of range",)),
+        ("1000", ("--dt-ms 1000: too large; the limit is 100 ms ([simulation] dt_s)",)),
+        ("0.3", ("--dt-ms 0.3: does not divide the press of 2 s",)),
+    ],
+)
+def test_bad_integrator_steps(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], dt_ms: str, parts: tuple[str, ...]
+) -> None:
+    """A zero step divided by zero; a large one failed deep inside the study."""
+    _refused(capsys, ["integrators", "--dt-ms", "0.5", dt_ms, "--out", str(tmp_path)], *parts)
+    assert not any(tmp_path.iterdir())  # refused before anything was written
+
+
+@pytest.mark.parametrize(
+    ("args", "parts"),
+    [
+        (["--forces", "0"], ("--forces 0: out of range; allowed: > 0 N",)),
+        (["--forces", "0.1", "-2"], ("--forces -2: out of range",)),
+        (["--forces", "1e10"], ("--forces 1e+10: too large; the limit is 1e+09 N",)),
+        (["--refine", "-1"], ("--refine -1: out of range; allowed: 0..50",)),
+        (["--refine", "many"], ("argument --refine: invalid int value: 'many'", "--help")),
+        (["--scenario", "sphere"], ("the press-release experiment needs a [press] table",)),
+    ],
+)
+def test_bad_sweep_arguments(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], parts: tuple[str, ...]
+) -> None:
+    _refused(capsys, ["sweep", *args, "--out", str(tmp_path / "out")], *parts)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "parts"),
+    [
+        (["--scenario", "nope"], ("unknown scenario 'nope'; available: ",)),
+        (
+            ["--set", "press.forse_n=1"],
+            (
+                "[press]: unknown key(s) forse_n (did you mean force_n?)",
+                "(set by the override 'press.forse_n' = 1)",
+            ),
+        ),
+        (["--set", "press.force_n=-1"], ("[press] force_n = -1.0: out of range", "set by the override")),
+        (["--set", "press.force_n"], ("--set 'press.force_n': expected KEY=VALUE",)),
+        (["--set", "material.ks_shape=0"], ("[material] ks_shape = 0: must be > 0 for this experiment",)),
+        (["--backend", "cuda"], ("argument --backend: invalid choice: 'cuda'",)),
+    ],
+)
+def test_bad_press_release_arguments(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], parts: tuple[str, ...]
+) -> None:
+    _refused(capsys, ["press-release", *args, "--out", str(tmp_path / "out")], *parts)
+
+
+def test_unknown_integrator_is_refused_before_the_reference_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _refused(capsys, ["integrators", "--integrators", "verlet", "--out", str(tmp_path)], "invalid choice")
+
+
+def test_a_scene_name_cannot_write_outside_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """name = "../x" put the outputs one folder above --out; the schema now refuses such a name."""
+    scene = tmp_path / "evil.toml"
+    scene.write_text(
+        (ROOT / "scenarios" / "press_sphere.toml").read_text().replace('"press_sphere"', '"../x"')
+    )
+    out = tmp_path / "deep" / "out"
+    _refused(
+        capsys, ["press-release", "--scenario", str(scene), "--out", str(out)], "name = '../x': not allowed"
+    )
+    assert not (tmp_path / "deep" / "x_summary.md").exists()
+
+
+def test_outputs_go_only_under_out(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A short run writes its files in --out and nowhere else (not in the working folder)."""
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    out = tmp_path / "out"
+    short = ["--set", "press.press_s=0.05", "--set", "press.duration_s=0.1", "--no-plots"]
+    assert main(["press-release", *short, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == [
+        "press_sphere_summary.json",
+        "press_sphere_summary.md",
+        "press_sphere_timeseries.csv",
+    ]
+    assert not any(work.iterdir())
+
+
+def test_a_genuine_bug_keeps_its_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only the project's own error types are turned into status 2; a ValueError from a bug is not."""
+    import cavity_env.experiments as experiments
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise ValueError("a bug, not bad input")
+
+    monkeypatch.setattr(experiments, "run_press_release", broken)
+    with pytest.raises(ValueError, match="a bug, not bad input"):
+        main(["press-release", "--out", str(tmp_path)])
+
+
+def test_a_real_process_prints_one_line_and_exits_2(tmp_path: Path) -> None:
+    """As a shell sees it: status 2, one line on stderr, no traceback."""
+    out = subprocess.run(
+        [sys.executable, "-m", "cavity_env", "integrators", "--dt-ms", "0", "--out", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+    assert out.stderr.startswith("cavity-env: error: --dt-ms 0: out of range")
