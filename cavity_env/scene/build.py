@@ -17,7 +17,8 @@ from cavity_env.physics.model import IntArray, Model
 from cavity_env.physics.presets import resolve_preset
 from cavity_env.physics.simulator import Simulator
 from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
-from cavity_env.scene.schema import SceneError
+from cavity_env.scene.errors import SceneError
+from cavity_env.scene.load import check_step_counts
 from cavity_env.scene.spec import IntegratorName, Scene
 
 
@@ -149,6 +150,7 @@ def build_scene(scene: Scene) -> BuiltScene:
     model = build_model(scene, mesh)
     mode = top_mode(model)
     scene = apply_preset(scene, model, mode)
+    check_step_counts(scene)  # again: a preset may have shortened the step
     sim = scene.simulation
     limit = stable_dt(model, sim.integrator, mode)
     if sim.dt_s > limit and not sim.allow_unstable_dt:

@@ -206,3 +206,34 @@ def test_stable_limit_depends_on_the_integrator() -> None:
     assert built.stable_dt_s < 0.002 < build_scene(load_scene("sphere")).stable_dt_s
     with pytest.raises(SceneError, match="integrator 'explicit_euler'"):
         build_scene(load_scene("sphere", {"simulation.integrator": "explicit_euler"}))
+
+
+def test_a_huge_support_direction_pins_the_same_cap() -> None:
+    """[0, 0, -1e200] overflowed the norm, and the cap then held every vertex."""
+    scene = load_scene("sphere")
+    huge = load_scene("sphere", {"support.direction": [0.0, 0.0, -1e200]})
+    mesh = build_mesh(scene)
+    assert np.array_equal(pinned_vertices(huge, mesh), pinned_vertices(scene, mesh))
+
+
+def test_a_preset_that_shortens_the_step_is_held_to_the_settle_bound(refused: Callable[..., str]) -> None:
+    """The bound on settle_time_s / dt_s is checked again with the step the preset chose."""
+    text = (
+        "[simulation]\ndt_s = 0.01\nsubsteps = 1\nallow_unstable_dt = true\n[goal]\nsettle_time_s = 10000.0\n"
+    )
+    refused(
+        text,
+        "[goal] settle_time_s = 10000.0",
+        "allowed: <= 1000000 steps",
+        overrides={"simulation.preset": "accurate"},
+        build=True,
+    )
+
+
+def test_garbage_mesh_file_is_refused_by_the_mesh_layer(
+    scene_file: Callable[..., Path], tmp_path: Path
+) -> None:
+    (tmp_path / "organ.stl").write_bytes(np.random.default_rng(1).bytes(500))
+    scene = load_scene(scene_file('[mesh]\nfile = "organ.stl"\n'))
+    with pytest.raises(MeshError, match=r"cannot read mesh file '.*organ\.stl': neither a binary STL"):
+        build_scene(scene)
