@@ -16,7 +16,6 @@ Units: ``dfdx`` in N/m, ``dfdv`` in N s/m. Rows of pinned vertices are computed 
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -28,7 +27,7 @@ from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS, enclosed_volume, volume_gradient
 from cavity_env.physics.model import Model
 
-__all__ = ["Jacobians", "force_jacobians"]
+__all__ = ["Jacobians", "block_pattern", "force_jacobians"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,14 +55,8 @@ class _Pattern:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(n3, n3))
 
 
-_PATTERNS: weakref.WeakKeyDictionary[Model, _Pattern] = weakref.WeakKeyDictionary()
-
-
-def _pattern(model: Model) -> _Pattern:
-    """The cached block pattern of ``model``."""
-    cached = _PATTERNS.get(model)
-    if cached is not None:
-        return cached
+def block_pattern(model: Model) -> _Pattern:
+    """The block sparsity pattern of ``model``'s force Jacobians (its owner keeps it across calls)."""
     n, e = model.n_vertices, model.n_edges
     i, j = model.edges[:, 0], model.edges[:, 1]
     brow = np.concatenate([np.arange(n), i, j])
@@ -91,7 +84,6 @@ def _pattern(model: Model) -> _Pattern:
         raise ValueError("force_jacobians: a face side is missing from model.edges")
     face_scatter = sp.csr_matrix((np.ones(want.size), (slot, np.arange(want.size))), shape=(2 * e, want.size))
     pattern = _Pattern(n, brow, bcol, order.indptr, order.indices, order.data - 1, node_sum, face_scatter)
-    _PATTERNS[model] = pattern
     return pattern
 
 
@@ -276,13 +268,13 @@ def _volume(
     f = model.faces
     xa, xb, xc = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
     sa, sb, sc = _skew(xa), _skew(xb), _skew(xc)
-    blocks = np.stack([-sc, sb, -sa, sc, -sb, sa], axis=1) * (pressure / 6.0)  # pairs as in _pattern
+    blocks = np.stack([-sc, sb, -sa, sc, -sb, sa], axis=1) * (pressure / 6.0)  # pairs as in block_pattern
     n = model.n_vertices
     jx[n:] += np.asarray(pattern.face_scatter @ blocks.reshape(-1, 9)).reshape(-1, 3, 3)
     return -(model.bulk_modulus_pa / target) * g, g
 
 
-def force_jacobians(model: Model, x: FloatArray, v: FloatArray) -> Jacobians:
+def force_jacobians(model: Model, x: FloatArray, v: FloatArray, pattern: _Pattern | None = None) -> Jacobians:
     """Jacobians of ``total_force(model, x, v)`` for one environment, x and v (N, 3), in float64.
 
     Exact for every term that is on in ``model.terms`` (gravity and external forces add nothing),
@@ -291,7 +283,7 @@ def force_jacobians(model: Model, x: FloatArray, v: FloatArray) -> Jacobians:
     n = model.n_vertices
     if np.shape(x) != (n, 3) or np.shape(v) != (n, 3):
         raise ValueError(f"force_jacobians: x and v must be ({n}, 3), got {np.shape(x)} and {np.shape(v)}")
-    pattern = _pattern(model)
+    pattern = block_pattern(model) if pattern is None else pattern
     x64 = np.asarray(x, dtype=np.float64)
     v64 = np.asarray(v, dtype=np.float64)
     slots = n + 2 * model.n_edges

@@ -39,8 +39,12 @@ if TYPE_CHECKING:
 BACKENDS = ("auto", "numpy", "numba")
 
 
-def model_dynamics(model: Model, f_ext: FloatArray | None = None) -> Dynamics:
-    """The model as a :class:`Dynamics` with external forces ``f_ext`` held constant."""
+def model_dynamics(model: Model, f_ext: FloatArray | None = None, pattern: Any = None) -> Dynamics:
+    """The model as a :class:`Dynamics` with external forces ``f_ext`` held constant.
+
+    ``pattern``: the model's Jacobian block pattern (:func:`~cavity_env.physics.jacobians.block_pattern`)
+    where the caller keeps one; else implicit Euler's linearisation builds it per call.
+    """
 
     def accel(x: FloatArray, v: FloatArray) -> FloatArray:
         return acceleration(model, x, v, f_ext)
@@ -48,7 +52,7 @@ def model_dynamics(model: Model, f_ext: FloatArray | None = None) -> Dynamics:
     def linearize(x: FloatArray, v: FloatArray, b: int) -> Any:
         from cavity_env.physics.jacobians import force_jacobians
 
-        return force_jacobians(model, x[b], v[b])
+        return force_jacobians(model, x[b], v[b], pattern)
 
     return Dynamics(accel=accel, linearize=linearize, mass=model.mass, inv_mass=model.inv_mass)
 
@@ -121,6 +125,9 @@ class Simulator:
             self._instance = integrator
         self._inspect_backend = "numpy" if backend == "numpy" else "auto"
         self._prepared: Prepared | None = None
+        self._pattern: Any = None
+        # Only implicit Euler linearises; an instance of it is recognised by its class.
+        self._linearizes = self.integrator_name in ("implicit_euler", "ImplicitEuler")
 
     @property
     def prepared(self) -> Prepared:
@@ -130,6 +137,15 @@ class Simulator:
 
             self._prepared = kernels.Prepared(self.model)
         return self._prepared
+
+    @property
+    def jacobian_pattern(self) -> Any:
+        """The force Jacobians' block pattern (implicit Euler; built on first use, kept)."""
+        if self._pattern is None:
+            from cavity_env.physics.jacobians import block_pattern
+
+            self._pattern = block_pattern(self.model)
+        return self._pattern
 
     @property
     def control_dt_s(self) -> float:
@@ -155,7 +171,7 @@ class Simulator:
             kernels.advance(self.prepared, x, v, f, self.dt_s, n, self.integrator_name)
             return State(x=x, v=v)
         integrate = self._instance or make_integrator(self.integrator_name, **self.options)
-        dyn = model_dynamics(self.model, f)
+        dyn = model_dynamics(self.model, f, self.jacobian_pattern if self._linearizes else None)
         for _ in range(n):
             x, v = integrate(dyn, x, v, self.dt_s)
         return State(x=x, v=v)

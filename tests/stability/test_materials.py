@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from cavity_env.physics import stable_dt
 from cavity_env.scene import SceneError, load_scene
+from cavity_env.scene.spec import MAX_SETTLE_STEPS
 
 from .conftest import built_sphere, probe_forces, relative_error, simulate
 
@@ -192,6 +193,11 @@ def test_any_scene_any_forces_ends_honestly(
         "simulation.substeps": SUBSTEPS,
         "simulation.allow_unstable_dt": allow,
     }
+    if load_scene("sphere").goal.settle_time_s / dt > MAX_SETTLE_STEPS:
+        with pytest.raises(SceneError, match="settle_time_s"):
+            built_sphere(scene_overrides)
+        event("refused at load: goal settling would take too many steps")
+        return
     if name in EXPLICIT and fraction > 1.0 + 1e-9 and not allow:
         with pytest.raises(SceneError, match="stable-step estimate"):
             built_sphere(scene_overrides)
