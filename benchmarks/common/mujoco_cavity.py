@@ -1,5 +1,8 @@
 """The same cavity model in MuJoCo, for side-by-side speed, stable-step and accuracy comparisons.
 
+The one MuJoCo builder of the benchmarks (the physics and tradeoff studies both use it). MuJoCo is in
+the ``bench`` extra: import this module only when :func:`benchmarks.common.machine.has_mujoco` is true.
+
 MuJoCo's 2D mesh flex has no edge stiffness, so the exact equivalent (see ``shared/MEASURED.md``) is a
 1D ``flexcomp type="direct"``: its points are the mesh vertices, its elements the unique edges with
 ``<edge stiffness=ks damping=kd/>``; contacts and gravity are off; pinned vertices are flexcomp pins.
@@ -16,13 +19,13 @@ read from ``data.warning`` as well as from non-finite values and the energy.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from benchmarks.common.timing import Stopwatch, Timing, Trial, interleave
 from cavity_env.physics import Model, total_energy, total_force
 from cavity_env.physics.model import FloatArray, IntArray
 
@@ -59,12 +62,20 @@ class MujocoCavity:
         self.model.opt.integrator = INTEGRATORS[name]
         self.model.opt.timestep = dt_s
 
-    def reset(self, x: FloatArray | None = None) -> None:
-        """Back to rest (or to positions ``x`` (N, 3)) with zero velocity and cleared warnings."""
+    def reset(self, x: FloatArray | None = None, v: FloatArray | None = None) -> None:
+        """Back to rest (or to positions ``x`` and velocities ``v``, (N, 3) each; pinned rows ignored)
+        with cleared warnings."""
         mujoco.mj_resetData(self.model, self.data)
         if x is not None:
             self.data.qpos[self.qpos] = (x[self.free] - self.rest).ravel()
+        if v is not None:
+            self.data.qvel[self.dofs] = v[self.free].ravel()
         mujoco.mj_forward(self.model, self.data)
+
+    def step(self, steps: int) -> None:
+        """``steps`` calls of ``mj_step``."""
+        for _ in range(steps):
+            mujoco.mj_step(self.model, self.data)
 
     def set_force(self, f: FloatArray) -> None:
         """External forces (N, 3), N, on the free vertices."""
@@ -93,9 +104,9 @@ class MujocoCavity:
 def build(model: Model) -> MujocoCavity:
     """The MuJoCo equivalent of ``model`` (surface and shape springs, node damping; nothing else)."""
     if model.terms.gravity or model.terms.volume:
-        raise ValueError("tradeoff_mujoco: gravity and volume terms have no equivalent here")
-    if model.kd_shape != 0.0:
-        raise ValueError("tradeoff_mujoco: kd_shape != 0 would be isotropic in MuJoCo, not along dx")
+        raise ValueError("mujoco_cavity: gravity and volume terms have no equivalent here")
+    if model.kd_shape != 0.0 and model.terms.shape_springs:
+        raise ValueError("mujoco_cavity: kd_shape != 0 would be isotropic in MuJoCo, not along dx")
     rest = model.rest_positions.astype(np.float64)
     points = " ".join(f"{c:.17g}" for c in rest.ravel())
     elements = " ".join(str(int(i)) for i in model.edges.ravel())
@@ -119,7 +130,7 @@ def build(model: Model) -> MujocoCavity:
     body = mj.flex_vertbodyid[free]
     jnt = mj.body_jntadr[body]
     if np.any(mj.body_jntnum[body] != 3):
-        raise RuntimeError("tradeoff_mujoco: expected three slide joints per free vertex")
+        raise RuntimeError("mujoco_cavity: expected three slide joints per free vertex")
     dofs = (mj.jnt_dofadr[jnt][:, None] + np.arange(3)).ravel()
     qpos = (mj.jnt_qposadr[jnt][:, None] + np.arange(3)).ravel()
     mj.body_mass[body] = model.mass[free]
@@ -140,9 +151,7 @@ def check_forces(model: Model, cavity: MujocoCavity, seed: int = 0) -> float:
     dx[model.pinned] = 0.0
     v[model.pinned] = 0.0
     x = model.rest_positions.astype(np.float64) + dx
-    cavity.reset(x)
-    cavity.data.qvel[cavity.dofs] = v[cavity.free].ravel()
-    mujoco.mj_forward(cavity.model, cavity.data)
+    cavity.reset(x, v)
     ours = total_force(model.replace(dtype="float64"), x[None], v[None])[0][cavity.free]
     theirs = cavity.data.qfrc_passive[cavity.dofs].reshape(-1, 3)
     cavity.reset()
@@ -154,45 +163,35 @@ def run_schedule(
 ) -> tuple[list[FloatArray], float, float, bool]:
     """Step ``substeps`` times per control period under each force; (samples, wall s, CPU s, diverged).
 
-    The times count ``mj_step`` calls only, as the study times our ``step`` calls only.
+    The times count ``mj_step`` calls only, as the study times our physics calls only.
     """
     cavity.reset()
     rest = model.rest_positions.astype(np.float64)
     samples: list[FloatArray] = []
-    wall = cpu = 0.0
+    clock = Stopwatch()
     for f in forces:
         cavity.set_force(f)
-        start, cpu_start = time.perf_counter(), time.process_time()
-        for _ in range(substeps):
-            mujoco.mj_step(cavity.model, cavity.data)
-        wall += time.perf_counter() - start
-        cpu += time.process_time() - cpu_start
+        with clock:
+            cavity.step(substeps)
         if cavity.diverged():
-            return samples, wall, cpu, True
+            return samples, clock.wall_s, clock.cpu_s, True
         samples.append(cavity.positions(model.n_vertices, rest))
-    return samples, wall, cpu, False
+    return samples, clock.wall_s, clock.cpu_s, False
 
 
-def time_per_step(cavity: MujocoCavity, steps: int) -> tuple[float, float]:
-    """(wall, CPU) seconds per ``mj_step`` at rest, each the best of three runs of ``steps``."""
-    best = best_cpu = math.inf
-    for _ in range(3):
-        cavity.reset()
-        start, cpu_start = time.perf_counter(), time.process_time()
-        for _ in range(steps):
-            mujoco.mj_step(cavity.model, cavity.data)
-        best = min(best, (time.perf_counter() - start) / steps)
-        best_cpu = min(best_cpu, (time.process_time() - cpu_start) / steps)
-    return best, best_cpu
+def time_per_step(cavity: MujocoCavity, steps: int, repeats: int = 3) -> Timing:
+    """Seconds per ``mj_step`` from rest, best of ``repeats`` runs of ``steps`` steps (resets untimed)."""
+    trial = Trial(lambda: cavity.step(steps), steps, prepare=cavity.reset)
+    return interleave([trial], repeats)[0]
 
 
 def diverges(model: Model, cavity: MujocoCavity, x0: FloatArray, steps: int, energy_factor: float) -> bool:
     """True if ``steps`` steps from positions ``x0`` warn, go non-finite, or end with energy x factor."""
     cavity.reset(x0)
     e0 = cavity.energy(model)
-    for _ in range(steps):
-        mujoco.mj_step(cavity.model, cavity.data)
+    cavity.step(steps)
     if cavity.diverged():
         return True
-    e = cavity.energy(model)
+    with np.errstate(all="ignore"):  # a blown-up but finite state may overflow the energy: unstable
+        e = cavity.energy(model)
     return not (math.isfinite(e) and e <= energy_factor * e0)

@@ -1,13 +1,16 @@
-"""Results of the speed/accuracy study (``tradeoff.py``): the CSV, the Markdown tables and the Pareto plot."""
+"""Results of the speed/accuracy study: the CSV, ``tradeoff.md`` and ``stability_limits.md``."""
 
 from __future__ import annotations
 
-import csv
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
+
+from benchmarks.common import fmt_g, markdown_table, write_csv, write_text
+from benchmarks.tradeoff.limits import BLOWUP_ENERGY_FACTOR, PERTURBATION_M
+from benchmarks.tradeoff.plot import plot
+from benchmarks.tradeoff.study import Study
 
 INTEGRATOR_ORDER = (
     "explicit_euler",
@@ -19,17 +22,6 @@ INTEGRATOR_ORDER = (
     "mujoco_implicitfast",
     "mujoco_rk4",
 )
-COLORS = {
-    "explicit_euler": "tab:red",
-    "semi_implicit_euler": "tab:orange",
-    "rk4": "tab:blue",
-    "implicit_euler": "tab:green",
-    "adaptive_rk": "tab:purple",
-    "mujoco_euler": "tab:brown",
-    "mujoco_implicitfast": "tab:pink",
-    "mujoco_rk4": "tab:gray",
-}
-MARKERS = {162: "o", 642: "s", 2562: "^", 10242: "D"}
 CSV_FIELDS = (
     "mesh_vertices",
     "stiffness",
@@ -61,30 +53,11 @@ PRESET_TARGETS = (("fast", 0.1), ("balanced", 0.01), ("accurate", 1e-4))
 
 
 def _g(value: float, digits: int = 3) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    if isinstance(value, float) and math.isinf(value):
-        return "diverged" if value > 0 else "-inf"
-    return f"{value:.{digits}g}"
-
-
-def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return lines
+    return fmt_g(value, digits, infinite="diverged")
 
 
 def _order(row: dict[str, Any]) -> tuple[Any, ...]:
     return (INTEGRATOR_ORDER.index(row["integrator"]), row["option"], -(row["dt_s"] or 0.0))
-
-
-def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Every run, one line each."""
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row.get(k, "") for k in CSV_FIELDS})
 
 
 PRESET_MAX_FRACTION = 0.9
@@ -120,7 +93,7 @@ def derive_presets(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, dic
         cells = len({(r["mesh_vertices"], r["stiffness"]) for r in group})
         if costs and soft:
             candidates.append((integrator, frac, worst, _geomean(costs), sum(soft) / len(soft), cells))
-    lines = _table(
+    lines = markdown_table(
         (
             "integrator",
             "fraction of estimate",
@@ -150,7 +123,7 @@ def derive_presets(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, dic
     return lines, chosen
 
 
-def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
+def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
     """The tables of tradeoff.md."""
     rows = study.rows
     out = [
@@ -180,7 +153,7 @@ def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
         key = (r["mesh_vertices"], r["stiffness"], r["workload"])
         if r["dtype"] == "float64" and math.isfinite(r["error"]):
             best[key] = min(best[key], r["error"])
-    out += _table(
+    out += markdown_table(
         (
             "vertices",
             "stiffness",
@@ -238,7 +211,7 @@ def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
                     _g(sum(cpus) / len(cpus)) if cpus else "-",
                 )
             )
-        out += _table(
+        out += markdown_table(
             ("integrator", "dt, ms", "dt / estimate", "error press", "error reach", "wall, s/s", "CPU, s/s"),
             table_rows,
         )
@@ -258,7 +231,7 @@ def markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
     out += lines
     out += [
         "",
-        *_table(
+        *markdown_table(
             (
                 "preset",
                 "target",
@@ -334,7 +307,7 @@ def _float32_table(rows: list[dict[str, Any]]) -> list[str]:
     return [
         "## float32 against float64 (same run, same step)",
         "",
-        *_table(
+        *markdown_table(
             (
                 "vertices",
                 "stiffness",
@@ -353,8 +326,10 @@ def _float32_table(rows: list[dict[str, Any]]) -> list[str]:
     ]
 
 
-def mujoco_section(study: Any) -> list[str]:
+def mujoco_section(study: Study) -> list[str]:
     """MuJoCo's force check, speed and largest stable step beside ours."""
+    if not study.mujoco:
+        return ["## MuJoCo on the same model", "", "Not measured: MuJoCo is not importable.", ""]
     out = [
         "## MuJoCo on the same model (same run)",
         "",
@@ -375,7 +350,7 @@ def mujoco_section(study: Any) -> list[str]:
     def both(entry: dict[str, Any], key: str) -> str:
         return f"{_g(entry[key] * 1e6)} / {_g(entry[key + '_cpu'] * 1e6)}"
 
-    out += _table(
+    out += markdown_table(
         (
             "vertices",
             "dt, ms",
@@ -424,7 +399,7 @@ def mujoco_section(study: Any) -> list[str]:
 
 def limits_table(limits: list[dict[str, Any]]) -> list[str]:
     """Measured limits beside the estimate."""
-    return _table(
+    return markdown_table(
         (
             "ks, N/m",
             "mass, kg",
@@ -453,17 +428,15 @@ def limits_table(limits: list[dict[str, Any]]) -> list[str]:
     )
 
 
-def stability_markdown(study: Any, command: str, info: dict[str, str]) -> list[str]:
+def stability_markdown(study: Study, command: str, info: dict[str, str], steps: int) -> list[str]:
     """stability_limits.md."""
-    from benchmarks.tradeoff_runs import BLOWUP_ENERGY_FACTOR, LIMIT_STEPS, PERTURBATION_M
-
     out = [
         "# Stability limits: measured by bisection, beside `stable_dt`'s estimate",
         "",
         f"Made by `{command}`. Machine: {info.get('cpu', '?')}, {info.get('cores', '?')} cores.",
         "",
         "642-vertex sphere (r = 5 cm, base cap pinned), kd = 0.05 N s/m, gamma = 0.02 N s/m,",
-        f"ks_shape = ks / 10. A trial runs {LIMIT_STEPS} steps from rest plus a seeded random displacement",
+        f"ks_shape = ks / 10. A trial runs {steps} steps from rest plus a seeded random displacement",
         f"of {PERTURBATION_M:g} m (linear regime) with no external force; it is unstable if the state ends",
         f"non-finite, flagged by the guard, or with energy above {BLOWUP_ENERGY_FACTOR:g}x the initial",
         "energy (MuJoCo: also `mjWARN_BADQACC`). Bisection in log step to 1 %; *measured* is the largest",
@@ -478,7 +451,7 @@ def stability_markdown(study: Any, command: str, info: dict[str, str]) -> list[s
         "Implicit Euler (no estimate: A-stable), run 50 steps at 1000x the semi-implicit estimate:",
         "",
     ]
-    out += _table(
+    out += markdown_table(
         ("ks, N/m", "mass, kg", "step, s", "outcome"),
         (
             (
@@ -495,69 +468,13 @@ def stability_markdown(study: Any, command: str, info: dict[str, str]) -> list[s
     return out
 
 
-def plot(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Pareto plot: error against cost, one curve per integrator, mesh size as marker."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-
-    levels = [lvl for lvl in ("soft", "stiff", "very_stiff") if any(r["stiffness"] == lvl for r in rows)]
-    fig, axes = plt.subplots(2, len(levels), figsize=(5.2 * len(levels), 8.5), squeeze=False, sharey=True)
-    for i, workload in enumerate(("press", "reach")):
-        for j, level in enumerate(levels):
-            ax = axes[i][j]
-            curves: dict[tuple[Any, ...], list[tuple[float, float]]] = defaultdict(list)
-            for r in rows:
-                ok = math.isfinite(r["error"]) and math.isfinite(r["cpu_cost_s_per_sim_s"])
-                if r["workload"] == workload and r["stiffness"] == level and r["dtype"] == "float64" and ok:
-                    curves[(r["integrator"], r["mesh_vertices"])].append(
-                        (r["cpu_cost_s_per_sim_s"], max(r["error"], 1e-16))
-                    )
-            for (integ, n), pts in sorted(curves.items()):
-                pts.sort()
-                style = "--" if integ.startswith("mujoco") else "-"
-                ax.plot(
-                    *zip(*pts, strict=True),
-                    style,
-                    color=COLORS[integ],
-                    marker=MARKERS.get(n, "x"),
-                    markersize=4,
-                    linewidth=1,
-                )
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.grid(True, which="major", alpha=0.3)
-            ax.set_title(f"{workload}, {level}")
-            if i == 1:
-                ax.set_xlabel("cost: CPU s per simulated s")
-            if j == 0:
-                ax.set_ylabel("error: RMS distance / RMS motion")
-    handles = [
-        Line2D([], [], color=c, label=k, linestyle="--" if k.startswith("mujoco") else "-")
-        for k, c in COLORS.items()
-        if any(r["integrator"] == k for r in rows)
-    ]
-    handles += [
-        Line2D([], [], color="k", marker=m, linestyle="", label=f"{n} vertices")
-        for n, m in MARKERS.items()
-        if any(r["mesh_vertices"] == n for r in rows)
-    ]
-    fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=8)
-    fig.suptitle("Error against cost (diverged runs omitted; each curve is one step sweep)")
-    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def write_all(out: Path, study: Any, command: str, info: dict[str, str]) -> None:
+def write_all(out: Path, study: Study, command: str, info: dict[str, str], limit_steps: int) -> None:
     """Write the CSV, the two Markdown files and the plot under ``out``; print the tables."""
-    write_csv(out / "tradeoff.csv", study.rows)
+    write_csv(out / "tradeoff.csv", study.rows, CSV_FIELDS)
     md = markdown(study, command, info)
-    (out / "tradeoff.md").write_text("\n".join(md) + "\n")
-    st = stability_markdown(study, command, info)
-    (out / "stability_limits.md").write_text("\n".join(st) + "\n")
+    write_text(out / "tradeoff.md", "\n".join(md) + "\n")
+    st = stability_markdown(study, command, info, limit_steps)
+    write_text(out / "stability_limits.md", "\n".join(st) + "\n")
     plot(out / "tradeoff_pareto.png", study.rows)
     print("\n".join(md))
     print("\n".join(st))

@@ -1,0 +1,159 @@
+"""Every benchmark's ``--quick`` mode runs, so none can rot: tiny sizes, results under ``--out`` only.
+
+Each test runs the command's ``main`` in this process (the imports are shared with the rest of the
+suite); :func:`test_every_command_starts` runs each ``python -m`` entry point, and the old names the
+README quotes, through ``runpy`` as the interpreter would.
+"""
+
+from __future__ import annotations
+
+import csv
+import runpy
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import pytest
+
+from benchmarks.common import ROOT, has_mujoco, output_dir
+
+COMMITTED = (ROOT / "benchmarks" / "results", ROOT / "benchmarks" / "press_release")
+
+
+def _snapshot() -> dict[Path, float]:
+    return {p: p.stat().st_mtime for d in COMMITTED for p in d.iterdir()}
+
+
+@pytest.fixture(scope="module")
+def committed() -> dict[Path, float]:
+    """The committed results before the quick runs: checked unchanged at the end of the module."""
+    return _snapshot()
+
+
+def _quick(main: Callable[[Sequence[str]], int], out: Path, *args: str) -> Path:
+    assert main(["--quick", "--out", str(out), *args]) == 0
+    return out
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_physics_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Kernel, NumPy reference, the integrators without a kernel, MuJoCo (when importable)."""
+    from benchmarks.physics.cli import main
+
+    out = _quick(main, tmp_path)
+    md = (out / "physics.md").read_text()
+    assert "## Kernel against the NumPy reference" in md and "## Denormals" in md
+    rows = _csv(out / "physics.csv")
+    assert {"numba", "numpy"} <= {r["backend"] for r in rows}
+    assert {"implicit_euler", "adaptive_rk"} <= {r["integrator"] for r in rows if r["backend"] == "numpy"}
+    assert any(r["backend"] == "mujoco" for r in rows) == has_mujoco()
+    assert all(float(r["best_us_per_step"]) > 0 for r in rows if not r["note"].startswith("not timed"))
+
+
+def test_envs_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Every configuration (single, SB3's two, native and its variants), the ceiling and the profile."""
+    from benchmarks.envs.cli import main
+    from benchmarks.envs.runners import BUILDERS
+
+    out = _quick(main, tmp_path)
+    rows = _csv(out / "envs.csv")
+    assert {r["config"] for r in rows} == set(BUILDERS)
+    assert all(float(r["best_env_steps_per_s"]) > 0 and float(r["cpu_env_steps_per_s"]) > 0 for r in rows)
+    md = (out / "envs.md").read_text()
+    assert "Physics ceiling" in md and "physics layer" in md
+
+
+def test_envs_single_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The single-env study on its two scenes."""
+    from benchmarks.envs.cli import main
+
+    out = _quick(main, tmp_path, "--single")
+    rows = _csv(out / "envs_single.csv")
+    assert [r["scenario"] for r in rows] == ["sphere", "stomach"]
+    assert all(r["config"] == "single" and float(r["cpu_env_steps_per_s"]) > 0 for r in rows)
+    assert "| sphere | 162 |" in (out / "envs_single.md").read_text()
+
+
+def test_tradeoff_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Every integrator of ours (and MuJoCo's when importable), limits, speed, tables and the plot."""
+    from benchmarks.tradeoff.cli import main
+
+    out = _quick(main, tmp_path)
+    for name in ("tradeoff.md", "stability_limits.md", "tradeoff_pareto.png"):
+        assert (out / name).stat().st_size > 0, name
+    rows = _csv(out / "tradeoff.csv")
+    ours = {"explicit_euler", "semi_implicit_euler", "rk4", "implicit_euler", "adaptive_rk"}
+    integrators = {r["integrator"] for r in rows}
+    assert ours <= integrators
+    assert any(i.startswith("mujoco") for i in integrators) == has_mujoco()
+    assert {r["dtype"] for r in rows} == {"float64", "float32"} and {r["workload"] for r in rows} == {
+        "press",
+        "reach",
+    }
+
+
+def test_paper_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """press-release, sweep and integrators on press_sphere, then RESULTS.md from their tables."""
+    from benchmarks.paper.cli import main
+
+    out = _quick(main, tmp_path)
+    results = (out / "RESULTS.md").read_text()
+    assert "### press_sphere" in results and "critical force" in results.lower()
+    assert (out / "press_sphere_summary.json").exists() and (out / "sweep.csv").exists()
+
+
+def test_agents_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """A tiny PPO run and the report over it and the reference policies."""
+    from benchmarks.agents.run_benchmark import main
+
+    out = _quick(main, tmp_path)
+    assert (out / "runs" / "sphere" / "seed0" / "metadata.json").exists()
+    assert "| expert |" in (out / "agents.md").read_text()
+
+
+def test_quick_refuses_committed_results(tmp_path: Path) -> None:
+    """--quick into a committed results folder is an error; elsewhere it writes where it is told."""
+    import argparse
+
+    for folder in COMMITTED:
+        with pytest.raises(SystemExit, match="committed"):
+            output_dir(argparse.Namespace(quick=True, out=folder / "sub"), folder, "x")
+    assert output_dir(argparse.Namespace(quick=True, out=tmp_path / "a"), COMMITTED[0], "x") == tmp_path / "a"
+    temporary = output_dir(argparse.Namespace(quick=True, out=None), COMMITTED[0], "x")
+    assert temporary.is_dir() and not any(temporary.iterdir())
+    temporary.rmdir()
+
+
+ENTRY_POINTS = (
+    "benchmarks.physics",
+    "benchmarks.envs",
+    "benchmarks.tradeoff",
+    "benchmarks.paper",
+    "benchmarks.agents.run_benchmark",
+    "benchmarks.bench_physics",
+    "benchmarks.bench_envs",
+)
+
+
+def test_every_command_starts(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """``python -m <module> --help`` of every command (and ``benchmarks/reproduce_paper.py --help``)."""
+    for module in ENTRY_POINTS:
+        monkeypatch.setattr(sys, "argv", [module, "--help"])
+        monkeypatch.delitem(sys.modules, module, raising=False)  # imported by a test above: run it afresh
+        with pytest.raises(SystemExit) as exit_:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+        assert exit_.value.code == 0, module
+        assert "--quick" in capsys.readouterr().out, module
+    monkeypatch.setattr(sys, "argv", ["reproduce_paper.py", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        runpy.run_path(str(ROOT / "benchmarks" / "reproduce_paper.py"), run_name="__main__")
+    assert exit_.value.code == 0 and "--quick" in capsys.readouterr().out
+
+
+def test_committed_results_untouched(committed: dict[Path, float]) -> None:
+    """No quick run above wrote into the committed results (this test runs after them)."""
+    assert _snapshot() == committed
