@@ -18,6 +18,11 @@ def fmt_g(value: float | None, digits: int = 3, *, infinite: str = "inf") -> str
     return f"{value:.{digits}g}"
 
 
+def fmt_result(value: float | None, digits: int = 3) -> str:
+    """A measured error, step or cost: :func:`fmt_g`, with +inf (a run that diverged) as "diverged"."""
+    return fmt_g(value, digits, infinite="diverged")
+
+
 def fmt_count(value: float | None) -> str:
     """A rate or count with thousands separators and no decimals; "-" for None or NaN."""
     if value is None or math.isnan(value):

@@ -7,9 +7,10 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import fmt_g, markdown_table, write_csv, write_text
-from benchmarks.tradeoff.limits import BLOWUP_ENERGY_FACTOR, PERTURBATION_M
+from benchmarks.common import fmt_result, markdown_table, write_csv, write_text
+from benchmarks.tradeoff.limits_report import mujoco_section, stability_markdown
 from benchmarks.tradeoff.plot import plot
+from benchmarks.tradeoff.presets import derive_presets
 from benchmarks.tradeoff.study import Study
 
 INTEGRATOR_ORDER = (
@@ -48,79 +49,9 @@ CSV_FIELDS = (
     "reference_error",
 )
 
-PRESET_TARGETS = (("fast", 0.1), ("balanced", 0.01), ("accurate", 1e-4))
-"""Worst-case error targets (over every mesh, stiffness and workload) the presets are chosen to meet."""
-
-
-def _g(value: float, digits: int = 3) -> str:
-    return fmt_g(value, digits, infinite="diverged")
-
 
 def _order(row: dict[str, Any]) -> tuple[Any, ...]:
     return (INTEGRATOR_ORDER.index(row["integrator"]), row["option"], -(row["dt_s"] or 0.0))
-
-
-PRESET_MAX_FRACTION = 0.9
-"""A preset keeps at least 10 % below the estimate: the estimate is the linear limit at rest, and a
-deformation stiffens the model (a step at 1.0 x had no margin left in the study)."""
-
-
-def _geomean(values: list[float]) -> float:
-    return math.exp(sum(math.log(v) for v in values) / len(values)) if values else math.nan
-
-
-def derive_presets(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """For each error target, the cheapest of our kernel schemes at a fraction (<= 0.9) of its estimate
-    whose worst float64 error over every cell stays under it. Cost: the geometric mean CPU cost over
-    the 162- and 642-vertex cells (three stiffness levels, both workloads), where every fraction ran."""
-    by_fraction: dict[tuple[str, float], list[dict[str, Any]]] = defaultdict(list)
-    for row in rows:
-        kernel = row["integrator"] in ("explicit_euler", "semi_implicit_euler", "rk4")
-        if row["dtype"] != "float64" or not kernel or row["note"].startswith("skipped"):
-            continue
-        by_fraction[(row["integrator"], row["fraction"])].append(row)
-    candidates = []
-    for (integrator, frac), group in sorted(by_fraction.items()):
-        worst = max(r["error"] for r in group)
-        costs = [
-            r["cpu_cost_s_per_sim_s"]
-            for r in group
-            if r["mesh_vertices"] in (162, 642) and math.isfinite(r["cpu_cost_s_per_sim_s"])
-        ]
-        soft = [
-            r["cpu_cost_s_per_sim_s"] for r in group if r["mesh_vertices"] == 642 and r["stiffness"] == "soft"
-        ]
-        cells = len({(r["mesh_vertices"], r["stiffness"]) for r in group})
-        if costs and soft:
-            candidates.append((integrator, frac, worst, _geomean(costs), sum(soft) / len(soft), cells))
-    lines = markdown_table(
-        (
-            "integrator",
-            "fraction of estimate",
-            "worst error (all cells)",
-            "CPU cost, geometric mean 162 + 642, s/s",
-            "CPU cost at 642 soft, s/s",
-            "cells",
-        ),
-        (
-            (c[0], _g(c[1]), _g(c[2]), _g(c[3]), _g(c[4]), c[5])
-            for c in sorted(candidates, key=lambda c: c[3])
-        ),
-    )
-    chosen = {}
-    for name, target in PRESET_TARGETS:
-        ok = [c for c in candidates if c[2] <= target and c[1] <= PRESET_MAX_FRACTION]
-        if ok:
-            best = min(ok, key=lambda c: c[3])
-            chosen[name] = {
-                "integrator": best[0],
-                "fraction": best[1],
-                "worst_error": best[2],
-                "cost_mean": best[3],
-                "cost_642_soft": best[4],
-                "target": target,
-            }
-    return lines, chosen
 
 
 def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
@@ -167,9 +98,9 @@ def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
                 r["mesh_vertices"],
                 r["stiffness"],
                 r["workload"],
-                _g(r["dt_s"] * 1e6),
-                _g(r["richardson_error"]),
-                _g(best[(r["mesh_vertices"], r["stiffness"], r["workload"])]),
+                fmt_result(r["dt_s"] * 1e6),
+                fmt_result(r["richardson_error"]),
+                fmt_result(best[(r["mesh_vertices"], r["stiffness"], r["workload"])]),
             )
             for r in study.references
         ),
@@ -185,7 +116,7 @@ def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
         "",
     ]
     for (vertices, stiffness), cell in _cells(rows):
-        out += [f"## {vertices} vertices, {stiffness} (ks = {_g(cell[0]['ks'])} N/m)", ""]
+        out += [f"## {vertices} vertices, {stiffness} (ks = {fmt_result(cell[0]['ks'])} N/m)", ""]
         table_rows = []
         pairs: dict[tuple[Any, ...], dict[str, dict[str, Any]]] = defaultdict(dict)
         for r in cell:
@@ -203,12 +134,12 @@ def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
             table_rows.append(
                 (
                     integ + (f" ({option})" if option else ""),
-                    _g(any_row["dt_s"] * 1e3) if math.isfinite(any_row["dt_s"]) else "adaptive",
-                    _g(any_row["dt_over_estimate"]),
+                    fmt_result(any_row["dt_s"] * 1e3) if math.isfinite(any_row["dt_s"]) else "adaptive",
+                    fmt_result(any_row["dt_over_estimate"]),
                     _cell_error(press),
                     _cell_error(reach),
-                    _g(sum(costs) / len(costs)) if costs else "-",
-                    _g(sum(cpus) / len(cpus)) if cpus else "-",
+                    fmt_result(sum(costs) / len(costs)) if costs else "-",
+                    fmt_result(sum(cpus) / len(cpus)) if cpus else "-",
                 )
             )
         out += markdown_table(
@@ -244,12 +175,12 @@ def markdown(study: Study, command: str, info: dict[str, str]) -> list[str]:
             (
                 (
                     k,
-                    _g(v["target"]),
+                    fmt_result(v["target"]),
                     v["integrator"],
-                    _g(v["fraction"]),
-                    _g(v["worst_error"]),
-                    _g(v["cost_mean"]),
-                    _g(v["cost_642_soft"]),
+                    fmt_result(v["fraction"]),
+                    fmt_result(v["worst_error"]),
+                    fmt_result(v["cost_mean"]),
+                    fmt_result(v["cost_642_soft"]),
                 )
                 for k, v in chosen.items()
             ),
@@ -265,7 +196,7 @@ def _cell_error(row: dict[str, Any] | None) -> str:
         return "-"
     if row["note"].startswith("skipped"):
         return "skipped"
-    return _g(row["error"])
+    return fmt_result(row["error"])
 
 
 def _cells(rows: list[dict[str, Any]]) -> list[tuple[tuple[int, str], list[dict[str, Any]]]]:
@@ -294,12 +225,12 @@ def _float32_table(rows: list[dict[str, Any]]) -> list[str]:
                 key[1],
                 key[2],
                 key[3],
-                _g(r32["dt_over_estimate"]),
-                _g(r64["error"]),
-                _g(r32["error"]),
-                _g(r64["cpu_cost_s_per_sim_s"]),
-                _g(r32["cpu_cost_s_per_sim_s"]),
-                _g(r64["cpu_cost_s_per_sim_s"] / r32["cpu_cost_s_per_sim_s"], 2),
+                fmt_result(r32["dt_over_estimate"]),
+                fmt_result(r64["error"]),
+                fmt_result(r32["error"]),
+                fmt_result(r64["cpu_cost_s_per_sim_s"]),
+                fmt_result(r32["cpu_cost_s_per_sim_s"]),
+                fmt_result(r64["cpu_cost_s_per_sim_s"] / r32["cpu_cost_s_per_sim_s"], 2),
             )
         )
     if not table:
@@ -324,148 +255,6 @@ def _float32_table(rows: list[dict[str, Any]]) -> list[str]:
         ),
         "",
     ]
-
-
-def mujoco_section(study: Study) -> list[str]:
-    """MuJoCo's force check, speed and largest stable step beside ours."""
-    if not study.mujoco:
-        return ["## MuJoCo on the same model", "", "Not measured: MuJoCo is not importable.", ""]
-    out = [
-        "## MuJoCo on the same model (same run)",
-        "",
-        'The same mesh as a 1D `flexcomp type="direct"` (edges with stiffness ks and damping kd) and',
-        "three slide joints per free vertex (stiffness ks_shape to the rest position, damping gamma), the",
-        "lumped masses copied: its passive force matched our NumPy force to "
-        + ", ".join(f"{_g(e, 2)} ({n} vertices)" for n, e in study.force_check)
-        + " (relative).",
-        "Divergence = `mjWARN_BADQACC` in `data.warning` (MuJoCo then resets silently), non-finite",
-        "state, or energy x100.",
-        "",
-        "### Time per step at the same step (paper material, dt = 0.5 x our semi-implicit estimate)",
-        "",
-        "Microseconds per step, wall / CPU, each the best of three runs, all from rest:",
-        "",
-    ]
-
-    def both(entry: dict[str, Any], key: str) -> str:
-        return f"{_g(entry[key] * 1e6)} / {_g(entry[key + '_cpu'] * 1e6)}"
-
-    out += markdown_table(
-        (
-            "vertices",
-            "dt, ms",
-            "ours semi-implicit (numba)",
-            "ours RK4 (numba)",
-            "ours RK4 (numpy)",
-            "MuJoCo Euler",
-            "MuJoCo RK4",
-            "MuJoCo Euler / ours semi (CPU)",
-            "MuJoCo RK4 / ours RK4 (CPU)",
-        ),
-        (
-            (
-                s["mesh_vertices"],
-                _g(s["dt_s"] * 1e3),
-                both(s, "semi_implicit_euler_numba"),
-                both(s, "rk4_numba"),
-                both(s, "rk4_numpy"),
-                both(s, "mujoco_euler"),
-                both(s, "mujoco_rk4"),
-                _g(s["mujoco_euler_cpu"] / s["semi_implicit_euler_numba_cpu"], 2),
-                _g(s["mujoco_rk4_cpu"] / s["rk4_numba_cpu"], 2),
-            )
-            for s in study.speed
-        ),
-    )
-    out += [
-        "",
-        "Steps per second (CPU) are the inverse: "
-        + "; ".join(
-            f"{s['mesh_vertices']} vertices: ours semi-implicit"
-            f" {1 / s['semi_implicit_euler_numba_cpu']:.3g}/s,"
-            f" MuJoCo Euler {1 / s['mujoco_euler_cpu']:.3g}/s, ours RK4 {1 / s['rk4_numba_cpu']:.3g}/s,"
-            f" MuJoCo RK4 {1 / s['mujoco_rk4_cpu']:.3g}/s"
-            for s in study.speed
-        )
-        + ".",
-        "",
-        "### Largest stable step (642 vertices, bisection)",
-        "",
-    ]
-    out += limits_table([r for r in study.limits if r["integrator"] != "implicit_euler"])
-    out.append("")
-    return out
-
-
-def limits_table(limits: list[dict[str, Any]]) -> list[str]:
-    """Measured limits beside the estimate."""
-    return markdown_table(
-        (
-            "ks, N/m",
-            "mass, kg",
-            "omega_max, rad/s",
-            "damping ratio",
-            "integrator",
-            "estimate (of)",
-            "estimate, s",
-            "measured limit, s",
-            "measured / estimate",
-        ),
-        (
-            (
-                _g(r["ks"]),
-                _g(r["total_mass_kg"]),
-                _g(r["omega_max"], 4),
-                _g(r["damping_ratio"], 3),
-                r["integrator"],
-                r["estimate_of"],
-                _g(r["estimate_s"], 4),
-                _g(r["measured_s"], 4),
-                _g(r["ratio"], 3),
-            )
-            for r in limits
-        ),
-    )
-
-
-def stability_markdown(study: Study, command: str, info: dict[str, str], steps: int) -> list[str]:
-    """stability_limits.md."""
-    out = [
-        "# Stability limits: measured by bisection, beside `stable_dt`'s estimate",
-        "",
-        f"Made by `{command}`. Machine: {info.get('cpu', '?')}, {info.get('cores', '?')} cores.",
-        "",
-        "642-vertex sphere (r = 5 cm, base cap pinned), kd = 0.05 N s/m, gamma = 0.02 N s/m,",
-        f"ks_shape = ks / 10. A trial runs {steps} steps from rest plus a seeded random displacement",
-        f"of {PERTURBATION_M:g} m (linear regime) with no external force; it is unstable if the state ends",
-        f"non-finite, flagged by the guard, or with energy above {BLOWUP_ENERGY_FACTOR:g}x the initial",
-        "energy (MuJoCo: also `mjWARN_BADQACC`). Bisection in log step to 1 %; *measured* is the largest",
-        "stable step found.",
-        "MuJoCo's integrators are set beside the estimate of our corresponding scheme (Euler and",
-        "implicitfast: semi-implicit Euler; RK4: RK4).",
-        "",
-    ]
-    out += limits_table([r for r in study.limits if r["integrator"] != "implicit_euler"])
-    out += [
-        "",
-        "Implicit Euler (no estimate: A-stable), run 50 steps at 1000x the semi-implicit estimate:",
-        "",
-    ]
-    out += markdown_table(
-        ("ks, N/m", "mass, kg", "step, s", "outcome"),
-        (
-            (
-                _g(r["ks"]),
-                _g(r["total_mass_kg"]),
-                _g(r["measured_s"] if math.isfinite(r["measured_s"]) else r["unstable_at_s"], 4),
-                "stable" if math.isfinite(r["measured_s"]) else "diverged",
-            )
-            for r in study.limits
-            if r["integrator"] == "implicit_euler"
-        ),
-    )
-    out.append("")
-    return out
 
 
 def write_all(out: Path, study: Study, command: str, info: dict[str, str], limit_steps: int) -> None:
