@@ -63,9 +63,9 @@ seeds. References: mean ± 95 % interval over the evaluation episodes. Wall-cloc
 env-steps/s = env steps over that wall-clock time."""
 
 
-def header(scenarios: list[str], seeds: list[int], episodes: int) -> str:
+def header(scenarios: list[str], seeds: list[int], episodes: int, quick: bool = False) -> str:
     """The text above the tables: how the numbers were made."""
-    return HEADER.format(
+    text = HEADER.format(
         scenarios=" ".join(scenarios),
         seeds=" ".join(map(str, seeds)),
         date=time.strftime("%Y-%m-%d"),
@@ -74,6 +74,9 @@ def header(scenarios: list[str], seeds: list[int], episodes: int) -> str:
         budgets=", ".join(f"{s} {load_config(s).total_timesteps:,}" for s in scenarios),
         episodes=episodes,
     )
+    if quick:
+        text += f"\n\n**A --quick smoke run**: {' '.join(QUICK_TRAIN)} instead of those budgets."
+    return text
 
 
 def run_module(module: str, argv: list[str], in_process: bool) -> int:
@@ -114,7 +117,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if code != 0:
                     return code
     report = ["--runs", str(args.runs), "--episodes", str(args.episodes), "--out", str(out)]
-    report += ["--scenarios", *args.scenarios, "--header", header(args.scenarios, args.seeds, args.episodes)]
+    report += [
+        "--scenarios",
+        *args.scenarios,
+        "--header",
+        header(args.scenarios, args.seeds, args.episodes, args.quick),
+    ]
     return run_module("agents.report", report, args.quick)
 
 

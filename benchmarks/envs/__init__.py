@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python -m benchmarks.envs            # ~10 min; writes benchmarks/results/envs.{md,csv}
-    python -m benchmarks.envs --single   # ~1 min; the single env alone: benchmarks/results/envs_single.md
+    python -m benchmarks.envs --single   # ~30 s; the single env alone: benchmarks/results/envs_single.md
     python -m benchmarks.envs --quick    # seconds (sphere, B = 1 and 2, one round; a temporary folder)
 
 For each scenario (the default ``sphere`` and ``stomach``) and batch size B in 1, 16, 64, 256 it
@@ -44,3 +44,9 @@ profile (:mod:`benchmarks.envs.layer_profile`) splits one native episode's time 
 The ``single`` study (:mod:`benchmarks.envs.single`): the single env alone on ``sphere`` and
 ``stomach``, interleaved rounds of whole episodes, best round, wall and CPU time.
 """
+
+import os
+
+os.environ.setdefault(
+    "OPENBLAS_NUM_THREADS", "1"
+)  # before NumPy loads: the envs do no BLAS work worth threads

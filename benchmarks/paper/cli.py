@@ -128,12 +128,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.paper", description=__doc__)
     add_output_args(parser, PAPER_RESULTS, "press_sphere only, 0.1 s runs, no plots (seconds)")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    out = output_dir(args, PAPER_RESULTS, "paper")
-    os.chdir(ROOT)  # scene files and the relative paths RESULTS.md shows
+    out = output_dir(args, PAPER_RESULTS, "paper").resolve()
     from cavity_env.cli import main as cli
 
-    target = str(out.relative_to(ROOT) if out.is_relative_to(ROOT) else out)
-    commands = quick_commands(target) if args.quick else full_commands(target)
+    commands = quick_commands(str(out)) if args.quick else full_commands(str(out))
     scenes = SCENES[:1] if args.quick else SCENES
     timings = []
     for command in commands:
@@ -142,11 +140,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = cli(command)
         if code != 0:
             return code
-        timings.append(
-            (
-                shlex.join(command[:2]) if args.quick else shlex.join(command[:-2]),
-                time.perf_counter() - started,
-            )
-        )
+        timings.append((shlex.join(command[:-2]), time.perf_counter() - started))  # without --out
     write_text(out / "RESULTS.md", results_markdown(out, commands, scenes, timings))
     return 0
