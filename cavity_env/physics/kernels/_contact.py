@@ -31,15 +31,20 @@ from cavity_env.physics.contact import (
 from cavity_env.physics.model import FloatArray
 
 OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
-"""No ``fastmath``: contraction into FMA would change the sign tests that decide feature ownership."""
+"""No ``fastmath``: contraction into FMA would change the sign tests that decide feature ownership.
+The per-feature helpers are also ``inline="always"`` and take arrays, not the topology tuple: a call
+that passes arrays across a function boundary pays their reference counts (~100 ns with the tuple),
+more than the arithmetic."""
 
 PARALLEL_TOL2 = PARALLEL_TOL**2
-# Columns of the per-face frame scratch (F, 19): unit normal, in-plane edge normals w of the 3 slots,
-# |w|^2, bounding-sphere centre and radius.
-NRM, W, WSQ, CEN, RAD = 0, 3, 12, 15, 18
-N_FRAME = 19
-# Per-face flags for the current tool.
-NEAR, PIECE, POINT = 1, 2, 4
+# Columns of the per-face frame scratch (F, 16): unit normal, in-plane edge normals w of the 3 slots,
+# |w|^2, and the stamp of the state they were computed for.
+NRM, W, WSQ, READY = 0, 3, 12, 15
+N_FRAME = 16
+# Scratch tuple (see make_scratch). Stamp columns hold the counter value of the tool query that set them,
+# so nothing is cleared between tools or states.
+FRAME, FSIG, PIECES, VSTAMP, FSTAMP, ESTAMP, CAND_V, CAND_F, CAND_E, CAND_P, COUNTER = range(11)
+SEEN, PIECE = 0, 1
 # Topology tuple (see pack_topology).
 FACES, SLOT_LO, SLOT_HI, FACE_EDGES, EDGES, EDGE_FACES, EDGE_SLOTS, VE_PTR, VE, VNBR, VF_PTR, VF = range(12)
 
@@ -106,11 +111,14 @@ def _sign_side(pf, p0, s, n):  # type: ignore[no-untyped-def]
     return 1.0
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
-def face_frames(x, topo, frame):  # type: ignore[no-untyped-def]
-    """Unit normal, in-plane edge normals, |w|^2 and bounding sphere of every face into ``frame`` (F, 19)."""
-    faces, slot_lo, slot_hi = topo[FACES], topo[SLOT_LO], topo[SLOT_HI]
-    for f in range(faces.shape[0]):
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def face_frame(x, faces, slot_lo, slot_hi, frame, f, stamp):  # type: ignore[no-untyped-def]
+    """Unit normal, in-plane edge normals w and |w|^2 of face f into ``frame``, once per state (stamp).
+
+    On demand, only for faces the broad phase lets through: computing all of them cost more than the
+    rest of the query on a 162-vertex sphere.
+    """
+    if frame[f, READY] != stamp:  # one exit: an early return in a function of arrays cost ~20 ns a call
         x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
         n = _unit(_cross(_sub(x1, x0), _sub(x2, x0)))
         frame[f, NRM], frame[f, NRM + 1], frame[f, NRM + 2] = n[0], n[1], n[2]
@@ -124,11 +132,7 @@ def face_frames(x, topo, frame):  # type: ignore[no-untyped-def]
             c = W + 3 * k
             frame[f, c], frame[f, c + 1], frame[f, c + 2] = w[0], w[1], w[2]
             frame[f, WSQ + k] = _dot(w, w)
-        cen = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
-        r2 = max(_dot(_sub(x0, cen), _sub(x0, cen)), _dot(_sub(x1, cen), _sub(x1, cen)))
-        r2 = max(r2, _dot(_sub(x2, cen), _sub(x2, cen)))
-        frame[f, CEN], frame[f, CEN + 1], frame[f, CEN + 2] = cen[0], cen[1], cen[2]
-        frame[f, RAD] = np.sqrt(r2)
+        frame[f, READY] = stamp
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -139,10 +143,9 @@ def hunt_crossley(law, delta, rate):  # type: ignore[no-untyped-def]
     return max(f, 0.0)
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
-def _face_at(x, topo, frame, f, p0, a, c0, c1, sigma):  # type: ignore[no-untyped-def]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _face_at(x, faces, slot_lo, frame, f, p0, a, c0, c1, sigma):  # type: ignore[no-untyped-def]
     """Side values, barycentric weights, surface point and plane distance of q = p0 + sigma a over face f."""
-    faces, slot_lo = topo[FACES], topo[SLOT_LO]
     q = _add(p0, _scale(sigma, a))
     s0 = _dot(_sub(q, _row(x, slot_lo[f, 0])), _frame_w(frame, f, 0))
     s1 = _dot(_sub(q, _row(x, slot_lo[f, 1])), _frame_w(frame, f, 1))
@@ -162,10 +165,9 @@ def _face_at(x, topo, frame, f, p0, a, c0, c1, sigma):  # type: ignore[no-untype
     return inside, (l0, l1, l2), point, abs(c0 + sigma * c1)
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
-def _edge_at(x, topo, frame, e, p0, a, pf, r, sigma):  # type: ignore[no-untyped-def]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _edge_at(x, edges, edge_faces, edge_slots, frame, e, p0, a, pf, r, sigma):  # type: ignore[no-untyped-def]
     """Wedge test, weights (i, j), surface point, normal and distance of q = p0 + sigma a against edge e."""
-    edges, edge_faces, edge_slots = topo[EDGES], topo[EDGE_FACES], topo[EDGE_SLOTS]
     i, j = edges[e, 0], edges[e, 1]
     fa, fb = edge_faces[e, 0], edge_faces[e, 1]
     xi, xj = _row(x, i), _row(x, j)
@@ -227,10 +229,9 @@ def _face_side(c0, cf):  # type: ignore[no-untyped-def]
     return 1.0
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
-def _face_piece(x, topo, frame, f, p0, a, length):  # type: ignore[no-untyped-def]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _face_piece(x, slot_lo, frame, f, p0, a, length):  # type: ignore[no-untyped-def]
     """Stretch of the shaft over face f's open prism: (start, end), empty when end <= start."""
-    slot_lo = topo[SLOT_LO]
     lo, hi = 0.0, np.inf
     empty = False
     for k in range(3):
@@ -250,6 +251,85 @@ def _face_piece(x, topo, frame, f, p0, a, length):  # type: ignore[no-untyped-de
     return lo, hi
 
 
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _face_plane(x, faces, frame, f, p0, a, length):  # type: ignore[no-untyped-def]
+    """Unit normal of face f, and the signed plane distances c0 of the tip and cf of the far end."""
+    n = _frame_n(frame, f)
+    c0 = _dot(_sub(p0, _row(x, faces[f, 0])), n)
+    c1 = _dot(a, n)
+    return n, c0, c1, c0 + length * c1
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _edge_sigma(x, edges, e, p0, a, length):  # type: ignore[no-untyped-def]
+    """Shaft parameter of edge e's closest pair (Ericson 2005, 5.1.9, unit axis), or of its line piece.
+
+    Returns (parallel, sigma, piece length); a parallel edge with no stretch has piece length 0.
+    """
+    xi = _row(x, edges[e, 0])
+    ed = _sub(_row(x, edges[e, 1]), xi)
+    ee = _dot(ed, ed)
+    rel = _sub(p0, xi)
+    bb, cc, ff = _dot(a, ed), _dot(a, rel), _dot(ed, rel)
+    denom = ee - bb * bb
+    capsule = length > 0.0
+    par = capsule and denom <= PARALLEL_TOL2 * ee and ee > 0.0
+    sig, stretch = 0.0, 0.0
+    if par:
+        r_lo, r_hi = -ff / bb, (ee - ff) / bb
+        e_lo = min(max(r_lo if bb > 0.0 else r_hi, 0.0), length)
+        e_hi = min(max(r_hi if bb > 0.0 else r_lo, 0.0), length)
+        if e_hi > e_lo:
+            sig, stretch = 0.5 * (e_lo + e_hi), e_hi - e_lo
+    elif capsule and ee > 0.0:
+        sig = min(max((bb * ff - cc * ee) / denom, 0.0), length)
+        tt = (bb * sig + ff) / ee
+        if tt < 0.0:
+            sig = min(max(-cc, 0.0), length)
+        elif tt > 1.0:
+            sig = min(max(bb - cc, 0.0), length)
+    return par, sig, stretch
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def _candidates(x, topo, scratch, stamp, p0, a, length, reach2):  # type: ignore[no-untyped-def]
+    """Broad phase: vertices within sqrt(reach2) of the shaft, the faces and edges all of whose vertices
+    are, each once. Returns their counts (lists in scratch)."""
+    vstamp, fstamp, estamp = scratch[VSTAMP], scratch[FSTAMP], scratch[ESTAMP]
+    cand_v, cand_f, cand_e = scratch[CAND_V], scratch[CAND_F], scratch[CAND_E]
+    faces = topo[FACES]
+    ve_ptr, ve, vnbr, vf_ptr, vf = topo[VE_PTR], topo[VE], topo[VNBR], topo[VF_PTR], topo[VF]
+    n_v = n_f = n_e = 0
+    for vi in range(x.shape[0]):
+        xv = _row(x, vi)
+        d = _sub(xv, _add(p0, _scale(min(max(_dot(_sub(xv, p0), a), 0.0), length), a)))
+        if _dot(d, d) <= reach2:
+            vstamp[vi] = stamp
+            cand_v[n_v] = vi
+            n_v += 1
+    for m in range(n_v):
+        vi = cand_v[m]
+        for k in range(vf_ptr[vi], vf_ptr[vi + 1]):
+            f = vf[k]
+            if fstamp[f, SEEN] != stamp:
+                fstamp[f, SEEN] = stamp
+                if (
+                    vstamp[faces[f, 0]] == stamp
+                    and vstamp[faces[f, 1]] == stamp
+                    and vstamp[faces[f, 2]] == stamp
+                ):
+                    cand_f[n_f] = f
+                    n_f += 1
+        for k in range(ve_ptr[vi], ve_ptr[vi + 1]):
+            e = ve[k]
+            if estamp[e, SEEN] != stamp:
+                estamp[e, SEEN] = stamp
+                if vstamp[vnbr[k]] == stamp:
+                    cand_e[n_e] = e
+                    n_e += 1
+    return n_v, n_f, n_e
+
+
 @nb.njit(**OPTIONS)  # type: ignore[misc]
 def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen):  # type: ignore[no-untyped-def]
     """One environment: add the tools' contact forces into ``out_f`` (N, 3); write ``out_tf``, ``out_tt``
@@ -258,46 +338,65 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
     ``x``, ``v`` (N, 3) m, m/s; ``tip``, ``tool_v`` (T, 3) m, m/s; ``topo`` from :func:`pack_topology`,
     ``tools`` from :func:`pack_tools`, ``law`` (5,) from ``ContactLaw.as_array``, ``scratch`` from
     :func:`make_scratch`. Any float dtype; arithmetic in float64.
+
+    Broad phase: any point of a triangle lies within its longest edge of each of its vertices, so a
+    feature within ``r`` of the shaft has all its vertices within ``r + rho`` of it, ``rho`` the longest
+    edge of the surface. Only those vertices, and the faces and edges around them, are visited.
     """
     radius, length_t, axis = tools
-    frame, fsig, fflag, eflag, pieces = scratch
-    faces, face_edges, edges, edge_faces = topo[FACES], topo[FACE_EDGES], topo[EDGES], topo[EDGE_FACES]
+    frame, fsig, pieces, fstamp, estamp = (
+        scratch[FRAME],
+        scratch[FSIG],
+        scratch[PIECES],
+        scratch[FSTAMP],
+        scratch[ESTAMP],
+    )
+    cand_v, cand_f, cand_e, cand_p, counter = (
+        scratch[CAND_V],
+        scratch[CAND_F],
+        scratch[CAND_E],
+        scratch[CAND_P],
+        scratch[COUNTER],
+    )
+    faces, slot_lo, slot_hi, face_edges = topo[FACES], topo[SLOT_LO], topo[SLOT_HI], topo[FACE_EDGES]
+    edges, edge_faces, edge_slots = topo[EDGES], topo[EDGE_FACES], topo[EDGE_SLOTS]
     ve_ptr, ve, vnbr, vf_ptr, vf = topo[VE_PTR], topo[VE], topo[VNBR], topo[VF_PTR], topo[VF]
-    n_faces, n_edges, n_vertices = faces.shape[0], edges.shape[0], x.shape[0]
-    face_frames(x, topo, frame)
+    outs = (out_f, out_tf, out_tt, out_pen)
+    counter[0] += 1
+    frame_stamp = np.float64(counter[0])  # frames computed for this state carry it
+    rho2 = 0.0
+    for e in range(edges.shape[0]):
+        d = _sub(_row(x, edges[e, 1]), _row(x, edges[e, 0]))
+        rho2 = max(rho2, _dot(d, d))
+    rho = np.sqrt(rho2)
     for t in range(radius.shape[0]):
+        counter[0] += 1
+        stamp = counter[0]
         r, length = np.float64(radius[t]), np.float64(length_t[t])
         p0, a, tv = _row(tip, t), _row(axis, t), _row(tool_v, t)
         pf = _add(p0, _scale(length, a))
         capsule = length > 0.0
-        mid = _add(p0, _scale(0.5 * length, a))
-        reach_t = 0.5 * length + r
         tool = (p0, tv, t)
-        outs = (out_f, out_tf, out_tt, out_pen)
         out_pen[t] = 0.0
         for k in range(3):
             out_tf[t, k] = 0.0
             out_tt[t, k] = 0.0
-        n_pieces = 0
-        # Faces: broad phase, pieces and point candidates (applied after the edges, for the seams).
-        for f in range(n_faces):
-            fflag[f] = 0
-            d = _sub(mid, (frame[f, CEN], frame[f, CEN + 1], frame[f, CEN + 2]))
-            reach = (frame[f, RAD] + reach_t) * (1.0 + 1e-6)
-            if _dot(d, d) > reach * reach:
-                continue
-            fflag[f] = NEAR
-            n = _frame_n(frame, f)
-            c0 = _dot(_sub(p0, _row(x, faces[f, 0])), n)
-            c1 = _dot(a, n)
-            cf = c0 + length * c1
+        reach = (r + rho) * (1.0 + 1e-6)
+        n_v, n_f, n_e = _candidates(x, topo, scratch, stamp, p0, a, length, reach * reach)
+        for m in range(n_f):
+            face_frame(x, faces, slot_lo, slot_hi, frame, cand_f[m], frame_stamp)
+        n_pieces = n_points = 0
+        # Faces: line-contact pieces, and point candidates (applied after the edges, for the seams).
+        for m in range(n_f):
+            f = cand_f[m]
+            n, c0, c1, cf = _face_plane(x, faces, frame, f, p0, a, length)
             if capsule and abs(c1) <= PARALLEL_TOL:
-                lo, hi = _face_piece(x, topo, frame, f, p0, a, length)
+                lo, hi = _face_piece(x, slot_lo, frame, f, p0, a, length)
                 if hi > lo:
                     sig = 0.5 * (lo + hi)
-                    inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, sig)
+                    inside, lam, point, dist = _face_at(x, faces, slot_lo, frame, f, p0, a, c0, c1, sig)
                     if inside and r - dist > 0.0:
-                        fflag[f] |= PIECE
+                        fstamp[f, PIECE] = stamp
                         pieces[n_pieces, 0], pieces[n_pieces, 1] = 0.0, f
                         pieces[n_pieces, 2], pieces[n_pieces, 3] = sig, hi - lo
                         n_pieces += 1
@@ -309,71 +408,52 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
             else:
                 sig = length
             sig = min(max(sig, 0.0), length)
-            inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, sig)
+            inside, lam, point, dist = _face_at(x, faces, slot_lo, frame, f, p0, a, c0, c1, sig)
             if inside and r - dist > 0.0:
-                fflag[f] |= POINT
+                cand_p[n_points] = f
                 fsig[f] = sig
+                n_points += 1
         # Edges: pieces, and point contacts off the seams of face pieces.
-        for e in range(n_edges):
-            eflag[e] = 0
+        for m in range(n_e):
+            e = cand_e[m]
             fa, fb = edge_faces[e, 0], edge_faces[e, 1]
-            if fflag[fa] == 0:
+            par, sig, stretch = _edge_sigma(x, edges, e, p0, a, length)
+            if par and not stretch > 0.0:
                 continue
-            xi = _row(x, edges[e, 0])
-            ed = _sub(_row(x, edges[e, 1]), xi)
-            ee = _dot(ed, ed)
-            rel = _sub(p0, xi)
-            bb, cc, ff = _dot(a, ed), _dot(a, rel), _dot(ed, rel)
-            denom = ee - bb * bb
-            par = capsule and denom <= PARALLEL_TOL2 * ee and ee > 0.0
-            sig, e_lo, e_hi = 0.0, 0.0, 0.0
-            if par:
-                r_lo, r_hi = -ff / bb, (ee - ff) / bb
-                e_lo = min(max(r_lo if bb > 0.0 else r_hi, 0.0), length)
-                e_hi = min(max(r_hi if bb > 0.0 else r_lo, 0.0), length)
-                if not e_hi > e_lo:
-                    continue
-                sig = 0.5 * (e_lo + e_hi)
-            elif capsule and ee > 0.0:
-                sig = min(max((bb * ff - cc * ee) / denom, 0.0), length)
-                tt = (bb * sig + ff) / ee
-                if tt < 0.0:
-                    sig = min(max(-cc, 0.0), length)
-                elif tt > 1.0:
-                    sig = min(max(bb - cc, 0.0), length)
-            wedge, li, lj, point, n, dist = _edge_at(x, topo, frame, e, p0, a, pf, r, sig)
+            # its faces need not be candidates (a vertex out of reach): their frames on demand
+            face_frame(x, faces, slot_lo, slot_hi, frame, fa, frame_stamp)
+            if fb >= 0:
+                face_frame(x, faces, slot_lo, slot_hi, frame, fb, frame_stamp)
+            wedge, li, lj, point, n, dist = _edge_at(
+                x, edges, edge_faces, edge_slots, frame, e, p0, a, pf, r, sig
+            )
             if not (wedge and r - dist > 0.0):
                 continue
             if par:
-                eflag[e] = 1
+                estamp[e, PIECE] = stamp
                 pieces[n_pieces, 0], pieces[n_pieces, 1] = 1.0, e
-                pieces[n_pieces, 2], pieces[n_pieces, 3] = sig, e_hi - e_lo
+                pieces[n_pieces, 2], pieces[n_pieces, 3] = sig, stretch
                 n_pieces += 1
-            elif not (fflag[fa] & PIECE) and not (fb >= 0 and fflag[fb] & PIECE):
+            elif fstamp[fa, PIECE] != stamp and not (fb >= 0 and fstamp[fb, PIECE] == stamp):
                 i, j = edges[e, 0], edges[e, 1]
                 _apply(v, i, j, i, (li, lj, 0.0), point, n, r - dist, 1.0, law, tool, outs)
         # Faces: point contacts, unless they border an edge piece.
-        for f in range(n_faces):
-            if not fflag[f] & POINT:
+        for m in range(n_points):
+            f = cand_p[m]
+            if (
+                estamp[face_edges[f, 0], PIECE] == stamp
+                or estamp[face_edges[f, 1], PIECE] == stamp
+                or estamp[face_edges[f, 2], PIECE] == stamp
+            ):
                 continue
-            if eflag[face_edges[f, 0]] or eflag[face_edges[f, 1]] or eflag[face_edges[f, 2]]:
-                continue
-            n = _frame_n(frame, f)
-            c0 = _dot(_sub(p0, _row(x, faces[f, 0])), n)
-            c1 = _dot(a, n)
-            cf = c0 + length * c1
-            inside, lam, point, dist = _face_at(x, topo, frame, f, p0, a, c0, c1, fsig[f])
-            side = (
-                (1.0 if cf > 0.0 else -1.0)
-                if cf != 0.0
-                else ((1.0 if c0 > 0.0 else -1.0) if c0 != 0.0 else 1.0)
-            )
+            n, c0, c1, cf = _face_plane(x, faces, frame, f, p0, a, length)
+            inside, lam, point, dist = _face_at(x, faces, slot_lo, frame, f, p0, a, c0, c1, fsig[f])
+            side = _face_side(c0, cf)
             i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
             _apply(v, i0, i1, i2, lam, point, _scale(side, n), r - dist, 1.0, law, tool, outs)
         # Vertices: inside the cone of every incident edge, off the seams.
-        for vi in range(n_vertices):
-            if fflag[vf[vf_ptr[vi]]] == 0:
-                continue
+        for m in range(n_v):
+            vi = cand_v[m]
             xv = _row(x, vi)
             sig = min(max(_dot(_sub(xv, p0), a), 0.0), length)
             q = _add(p0, _scale(sig, a))
@@ -382,12 +462,12 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
             if not r - dist > 0.0:
                 continue
             ok = True
-            for m in range(ve_ptr[vi], ve_ptr[vi + 1]):
-                if _dot(_sub(q, xv), _sub(_row(x, vnbr[m]), xv)) > 0.0 or eflag[ve[m]]:
+            for k in range(ve_ptr[vi], ve_ptr[vi + 1]):
+                if _dot(_sub(q, xv), _sub(_row(x, vnbr[k]), xv)) > 0.0 or estamp[ve[k], PIECE] == stamp:
                     ok = False
                     break
-            for m in range(vf_ptr[vi], vf_ptr[vi + 1]):
-                if fflag[vf[m]] & PIECE:
+            for k in range(vf_ptr[vi], vf_ptr[vi + 1]):
+                if fstamp[vf[k], PIECE] == stamp:
                     ok = False
             if not ok:
                 continue
@@ -395,8 +475,9 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
                 n = _scale(1.0 / dist, dvec)
             else:
                 acc = (0.0, 0.0, 0.0)
-                for m in range(vf_ptr[vi], vf_ptr[vi + 1]):
-                    acc = _add(acc, _frame_n(frame, vf[m]))
+                for k in range(vf_ptr[vi], vf_ptr[vi + 1]):
+                    face_frame(x, faces, slot_lo, slot_hi, frame, vf[k], frame_stamp)
+                    acc = _add(acc, _frame_n(frame, vf[k]))
                 n = _unit(acc)
                 n = _scale(_sign_side(pf, p0, xv, n), n)
             _apply(v, vi, vi, vi, (1.0, 0.0, 0.0), xv, n, r - dist, 1.0, law, tool, outs)
@@ -407,20 +488,14 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
         for m in range(n_pieces):
             feature, sig, share = int(pieces[m, 1]), pieces[m, 2], pieces[m, 3] / total
             if pieces[m, 0] == 0.0:
-                n = _frame_n(frame, feature)
-                c0 = _dot(_sub(p0, _row(x, faces[feature, 0])), n)
-                c1 = _dot(a, n)
-                cf = c0 + length * c1
-                inside, lam, point, dist = _face_at(x, topo, frame, feature, p0, a, c0, c1, sig)
-                side = (
-                    (1.0 if cf > 0.0 else -1.0)
-                    if cf != 0.0
-                    else ((1.0 if c0 > 0.0 else -1.0) if c0 != 0.0 else 1.0)
-                )
+                n, c0, c1, cf = _face_plane(x, faces, frame, feature, p0, a, length)
+                inside, lam, point, dist = _face_at(x, faces, slot_lo, frame, feature, p0, a, c0, c1, sig)
                 i0, i1, i2 = faces[feature, 0], faces[feature, 1], faces[feature, 2]
-                n = _scale(side, n)
+                n = _scale(_face_side(c0, cf), n)
             else:
-                wedge, li, lj, point, n, dist = _edge_at(x, topo, frame, feature, p0, a, pf, r, sig)
+                wedge, li, lj, point, n, dist = _edge_at(
+                    x, edges, edge_faces, edge_slots, frame, feature, p0, a, pf, r, sig
+                )
                 i0, i1, i2 = edges[feature, 0], edges[feature, 1], edges[feature, 0]
                 lam = (li, lj, 0.0)
             _apply(v, i0, i1, i2, lam, point, n, r - dist, share, law, tool, outs)
@@ -431,20 +506,8 @@ def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_
     """Every environment of a batch in turn: ``out_f`` (B, N, 3) is zeroed and filled, tools as above."""
     for b in range(x.shape[0]):
         out_f[b] = 0.0
-        tool_contact_env(
-            x[b],
-            v[b],
-            tip[b],
-            tool_v[b],
-            topo,
-            tools,
-            law,
-            scratch,
-            out_f[b],
-            out_tf[b],
-            out_tt[b],
-            out_pen[b],
-        )
+        outs = (out_f[b], out_tf[b], out_tt[b], out_pen[b])
+        tool_contact_env(x[b], v[b], tip[b], tool_v[b], topo, tools, law, scratch, *outs)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -503,13 +566,19 @@ def pack_tools(tools: Tools) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 def make_scratch(topo: ContactTopology) -> tuple[Any, ...]:
     """Work arrays of :func:`tool_contact_env` for one topology (reusable, one caller at a time)."""
-    n_faces, n_edges = topo.faces.shape[0], topo.edges.shape[0]
+    n_faces, n_edges, n_vertices = topo.faces.shape[0], topo.edges.shape[0], topo.n_vertices
     return (
-        np.zeros((n_faces, N_FRAME)),
-        np.zeros(n_faces),
-        np.zeros(n_faces, np.int64),
-        np.zeros(n_edges, np.int64),
-        np.zeros((n_faces + n_edges, 4)),
+        np.zeros((n_faces, N_FRAME)),  # FRAME
+        np.zeros(n_faces),  # FSIG: shaft parameter of each face's point candidate
+        np.zeros((n_faces + n_edges, 4)),  # PIECES: kind (0 face, 1 edge), feature, sigma, stretch
+        np.zeros(n_vertices, np.int64),  # VSTAMP: within reach of the current tool
+        np.zeros((n_faces, 2), np.int64),  # FSTAMP: SEEN, PIECE
+        np.zeros((n_edges, 2), np.int64),  # ESTAMP: SEEN, PIECE
+        np.zeros(n_vertices, np.int64),  # CAND_V
+        np.zeros(n_faces, np.int64),  # CAND_F
+        np.zeros(n_edges, np.int64),  # CAND_E
+        np.zeros(n_faces, np.int64),  # CAND_P: faces with a point contact
+        np.zeros(1, np.int64),  # COUNTER
     )
 
 
