@@ -1,11 +1,21 @@
-"""Headless rendering of the reach task: a small NumPy z-buffer rasteriser.
+"""Headless rendering of the reach task: what a frame shows, drawn by the compiled rasteriser.
 
-Deterministic (no GPU, no window system, no global state): a Gouraud-shaded surface under a fixed
-orthographic camera, support vertices in grey, goal markers as green dots (pale while they lie just
-inside the surface, as the goal of a dent still to make does), visible current markers as blue dots,
-probe forces as red arrows that end at the contact. A NumPy rasteriser because matplotlib's 3-D
-axes sort faces wrongly on concave organs and OpenGL paths need a display or EGL. Only
-:meth:`Renderer.show` (``"human"`` mode) imports matplotlib.
+Deterministic (no GPU, no window system, no global state; the same state gives the same bytes): a
+Gouraud-shaded surface under a fixed orthographic camera, support vertices in grey; each goal marker
+as a green ring (pale while it lies just inside the surface, as the goal of a dent still to make
+does), each visible current marker as a blue disc, a thin line from the marker to its goal; probe
+forces as red arrows that end at the contact, idle probe sites as grey discs. Sizes are fractions of
+the frame. An overlay reports the goal error in mm (green once it is below the success threshold),
+the step when the caller passes it, ``unstable`` after a diverged step, and a legend on frames of
+:data:`LEGEND_MIN_PX` and more.
+
+Pixels come from :mod:`cavity_env.envs.raster` (numba: a per-triangle bounding-box z-buffer loop, and
+anti-aliased discs, rings and lines; why numba there). Measured in one run (old and new interleaved, two
+rounds) on a shared 2-core VM at load ~2.9, 320 x 320, one env after a push, median per frame, the NumPy
+z-buffer with a Python loop over faces this replaced -> this one: ``sphere`` (320 faces) 103-109 ms ->
+1.8 ms (56-60x); ``stomach`` (576 faces) 156-163 ms -> 2.0-2.2 ms (72-81x); one env step there took
+0.8-1.0 ms. Of the ~1.8 ms, the triangle fill is ~0.5 ms, the rest is NumPy glue, overlay and the
+uint8 conversion. Only :meth:`Renderer.show` (``"human"`` mode) imports matplotlib.
 """
 
 from __future__ import annotations
@@ -15,8 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cavity_env.envs import raster
 from cavity_env.envs.task import Task
-from cavity_env.mesh import vertex_normals
 
 Image = NDArray[np.uint8]
 
@@ -26,12 +36,35 @@ SUPPORT = np.array([0.55, 0.56, 0.62])
 GOAL = np.array([0.10, 0.65, 0.25])
 GOAL_INSIDE = np.array([0.62, 0.85, 0.66])
 MARKER = np.array([0.15, 0.25, 0.75])
+LINK = np.array([0.20, 0.20, 0.24])
 ARROW = np.array([0.85, 0.10, 0.10])
 PROBE_IDLE = np.array([0.35, 0.35, 0.35])
+TEXT = np.array([0.12, 0.12, 0.14])
+PANEL = np.array([1.0, 1.0, 1.0])
 
 VIEW_DIRECTION = np.array([0.55, -0.75, 0.38])
 """From the scene centre towards the camera (front-right, slightly above)."""
 LIGHT_DIRECTION = np.array([0.3, -0.5, 0.8])
+
+MARKER_RADIUS = 0.011
+"""Radius of a current-marker disc, as a fraction of the frame's shorter side."""
+GOAL_RADIUS = 0.018
+"""Outer radius of a goal ring, fraction of the shorter side."""
+GOAL_RING = 0.006
+"""Width of a goal ring, fraction of the shorter side."""
+LINK_WIDTH = 0.005
+"""Width of the marker-to-goal line, fraction of the shorter side."""
+ARROW_WIDTH = 0.010
+"""Width of a force arrow's shaft, fraction of the shorter side."""
+PROBE_RADIUS = 0.014
+"""Radius of an idle probe site's disc, fraction of the shorter side."""
+LEGEND_MIN_PX = 160
+"""Shorter side (px) from which the frame carries a legend."""
+
+VISIBLE_GAP = 0.03
+"""A point at most this far (in bounding radii) behind the drawn surface counts as on it (visible)."""
+INSIDE_GAP = 0.5
+"""A goal up to this far behind the surface is drawn pale (a dent still to make); farther: hidden."""
 
 
 def _unit(v: NDArray[Any]) -> NDArray[np.float64]:
@@ -57,7 +90,35 @@ class Renderer:
         radius = task.model.bounding_radius
         self.pixels_per_m = 0.5 * min(self.width, self.height) / (1.35 * radius)
         self.radius = radius
+        self.faces = np.ascontiguousarray(task.model.faces, dtype=np.int64)
+        self.vertex_rgb = np.where(np.asarray(task.model.pinned)[:, None], SUPPORT, TISSUE)
+        side = min(self.width, self.height)
+        self.px = {
+            name: max(fraction * side, least)
+            for name, fraction, least in (
+                ("marker", MARKER_RADIUS, 1.5),
+                ("goal", GOAL_RADIUS, 2.5),
+                ("ring", GOAL_RING, 1.0),
+                ("link", LINK_WIDTH, 1.0),
+                ("arrow", ARROW_WIDTH, 1.5),
+                ("probe", PROBE_RADIUS, 2.0),
+            )
+        }
+        """Sizes of the drawn marks in pixels (radii and widths): the fractions above, never below a
+        legible minimum on small frames."""
+        self.text_scale = max(1, side // 240)
+        """Font pixels per glyph pixel (the 5 x 9 font is 9 px tall at scale 1)."""
+        self._legend: tuple[int, NDArray[np.float64]] | None = None
         self._figure: Any = None
+
+    @property
+    def legend_height(self) -> int:
+        """Rows of the legend strip at the bottom of the frame (0 below :data:`LEGEND_MIN_PX`)."""
+        return (
+            (raster.GLYPH_HEIGHT + 6) * self.text_scale
+            if min(self.width, self.height) >= LEGEND_MIN_PX
+            else 0
+        )
 
     def project(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Screen coordinates (px x, px y, depth m towards the camera) of points (..., 3) in m."""
@@ -66,128 +127,177 @@ class Renderer:
         sy = 0.5 * self.height - cam[..., 1] * self.pixels_per_m
         return np.stack([sx, sy, cam[..., 2]], axis=-1)
 
-    def draw(self, batch: Any, env: int = 0) -> Image:
-        """One RGB frame (H, W, 3) uint8 of env ``env`` of a :class:`~cavity_env.envs.core.Batch`."""
+    def goal_positions(self, batch: Any, env: int = 0) -> NDArray[np.float64]:
+        """World positions (M, 3), m, of env ``env``'s goal markers (rest position + goal displacement)."""
         task = self.task
-        model = task.model
-        x = np.asarray(batch.physics.x[env], dtype=np.float64)
-        color = np.broadcast_to(BACKGROUND, (self.height, self.width, 3)).copy()
-        depth = np.full((self.height, self.width), -np.inf)
-        vertex_rgb = np.where(np.asarray(model.pinned)[:, None], SUPPORT, TISSUE)
-        normals = vertex_normals(x, model.faces)
+        rest = task.model.rest_positions.astype(np.float64)[task.markers]
+        return rest + np.asarray(batch.desired[env], dtype=np.float64).reshape(-1, 3) * task.length_scale_m
+
+    def overlay_lines(self, batch: Any, env: int = 0, step: int | None = None) -> list[str]:
+        """The overlay's text, top to bottom: the goal error, the step (when given), ``unstable``.
+
+        ``goal error 3.21 mm`` where it fits the frame's width, else the shorter ``3.21 mm``.
+        """
+        error_mm = 1e3 * float(self.task.goal_error_m(batch.achieved[env], batch.desired[env]))
+        value = f"{error_mm:.2f} mm" if error_mm < 100.0 else f"{error_mm:.0f} mm"
+        lines = [f"goal error {value}"]
+        if step is not None:
+            lines.append(f"step {int(step)}")
+        if bool(np.asarray(batch.unstable)[env]):
+            lines.append("unstable")
+        room = (self.width - 6 * self.text_scale) // (raster.ADVANCE * self.text_scale)
+        if len(lines[0]) > room:
+            lines[0] = value
+        return lines
+
+    def draw(self, batch: Any, env: int = 0, step: int | None = None) -> Image:
+        """One RGB frame (H, W, 3) uint8 of env ``env`` of a :class:`~cavity_env.envs.core.Batch`.
+
+        ``step``: the env's step count, shown in the overlay when given (the batch does not count steps).
+        """
+        x = np.ascontiguousarray(batch.physics.x[env], dtype=np.float64)
+        color = np.empty((self.height, self.width, 3))
+        depth = np.empty((self.height, self.width))
+        raster.clear(color, depth, BACKGROUND)
+        normals = np.empty_like(x)
+        raster.vertex_normals(x, self.faces, normals)
         shade = 0.35 + 0.65 * np.abs(normals @ self.light)
-        self._raster(self.project(x), model.faces, vertex_rgb * shade[:, None], color, depth)
+        screen = np.ascontiguousarray(self.project(x))
+        raster.fill_triangles(screen, self.faces, self.vertex_rgb * shade[:, None], color, depth)
+        raster.draw_capsules(color, *self._marks(batch, env, x, screen, depth))
+        self._overlay(color, batch, env, step)
+        frame = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        raster.to_rgb8(color, frame)
+        return frame
 
-        rest = model.rest_positions.astype(np.float64)
-        marks = task.markers
-        goal_pos = rest[marks] + batch.desired[env].astype(np.float64).reshape(-1, 3) * task.length_scale_m
-        # a goal just under the visible surface (a dent still to make) is pale; on the far side: not drawn
-        goal_screen, goal_gap = self._behind(self.project(goal_pos), depth)
-        self._dots(goal_screen[goal_gap <= 0.03 * self.radius], 3.0, GOAL, color)
-        self._dots(
-            goal_screen[(goal_gap > 0.03 * self.radius) & (goal_gap <= 0.5 * self.radius)],
-            3.0,
-            GOAL_INSIDE,
-            color,
-        )
-        mark_screen, mark_gap = self._behind(self.project(x[marks]), depth)
-        self._dots(mark_screen[mark_gap <= 0.03 * self.radius], 2.0, MARKER, color)
-
-        f_max = task.scene.probes.max_force_n
-        for k, site in enumerate(batch.sites[env]):
-            force = np.asarray(batch.forces[env, k], dtype=np.float64)
-            tip = x[site]
-            size = float(np.linalg.norm(force)) / f_max
-            if size < 1e-6:
-                self._dots(self.project(tip[None]), 3.0, PROBE_IDLE, color)
-                continue
-            tail = tip - force / f_max * 0.6 * self.radius
-            self._arrow(self.project(tail)[:2], self.project(tip)[:2], color)
-        return np.asarray(np.clip(color * 255.0 + 0.5, 0, 255), dtype=np.uint8)
-
-    def _raster(
+    def _marks(
         self,
+        batch: Any,
+        env: int,
+        x: NDArray[np.float64],
         screen: NDArray[np.float64],
-        faces: NDArray[np.int64],
-        rgb: NDArray[np.float64],
-        color: NDArray[np.float64],
         depth: NDArray[np.float64],
-    ) -> None:
-        """Fill triangles with per-vertex colours, nearest surface wins (larger depth = nearer)."""
-        h, w = depth.shape
-        for face in faces:
-            p = screen[face]
-            x0, x1 = max(int(np.floor(p[:, 0].min())), 0), min(int(np.ceil(p[:, 0].max())), w - 1)
-            y0, y1 = max(int(np.floor(p[:, 1].min())), 0), min(int(np.ceil(p[:, 1].max())), h - 1)
-            if x0 > x1 or y0 > y1:
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Ends (P, 4), radii (P, 2) and colours (P, 3) of the lines, rings, discs and arrows, in the order
+        drawn: marker-to-goal lines, goal rings, marker discs, probes."""
+        task, px = self.task, self.px
+        goal = self.project(self.goal_positions(batch, env))
+        mark = screen[task.markers]
+        goal_gap, mark_gap = self._gap(goal, depth), self._gap(mark, depth)
+        near, inside = VISIBLE_GAP * self.radius, INSIDE_GAP * self.radius
+        goal_shown, mark_shown = goal_gap <= inside, mark_gap <= near
+        linked = goal_shown | mark_shown
+        ends = [
+            np.hstack([mark[linked, :2], goal[linked, :2]]),
+            np.repeat(goal[goal_shown, :2], 2, axis=0).reshape(-1, 4),
+            np.repeat(mark[mark_shown, :2], 2, axis=0).reshape(-1, 4),
+        ]
+        radii = [
+            np.tile([0.5 * px["link"], -1.0], (int(linked.sum()), 1)),
+            np.tile([px["goal"], px["goal"] - px["ring"]], (int(goal_shown.sum()), 1)),
+            np.tile([px["marker"], -1.0], (int(mark_shown.sum()), 1)),
+        ]
+        rgbs = [
+            np.tile(LINK, (int(linked.sum()), 1)),
+            np.where((goal_gap[goal_shown] <= near)[:, None], GOAL, GOAL_INSIDE),
+            np.tile(MARKER, (int(mark_shown.sum()), 1)),
+        ]
+        f_max = task.scene.probes.max_force_n
+        for k, site in enumerate(np.asarray(batch.sites[env])):
+            force = np.asarray(batch.forces[env, k], dtype=np.float64)
+            tip = screen[site, :2]
+            if float(np.linalg.norm(force)) / f_max < 1e-6:
+                ends.append(np.array([[*tip, *tip]]))
+                radii.append(np.array([[px["probe"], -1.0]]))
+                rgbs.append(PROBE_IDLE[None])
                 continue
-            area = (p[1, 0] - p[0, 0]) * (p[2, 1] - p[0, 1]) - (p[2, 0] - p[0, 0]) * (p[1, 1] - p[0, 1])
-            if abs(area) < 1e-12:
-                continue
-            gx, gy = np.meshgrid(np.arange(x0, x1 + 1) + 0.5, np.arange(y0, y1 + 1) + 0.5)
-            l1 = ((p[2, 0] - p[0, 0]) * (gy - p[0, 1]) - (p[2, 1] - p[0, 1]) * (gx - p[0, 0])) / -area
-            l2 = ((p[1, 0] - p[0, 0]) * (gy - p[0, 1]) - (p[1, 1] - p[0, 1]) * (gx - p[0, 0])) / area
-            l0 = 1.0 - l1 - l2
-            inside = (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9)
-            z = l0 * p[0, 2] + l1 * p[1, 2] + l2 * p[2, 2]
-            tile = depth[y0 : y1 + 1, x0 : x1 + 1]
-            win = inside & (z > tile)
-            if not win.any():
-                continue
-            tile[win] = z[win]
-            shaded = (
-                l0[..., None] * rgb[face[0]] + l1[..., None] * rgb[face[1]] + l2[..., None] * rgb[face[2]]
-            )
-            color[y0 : y1 + 1, x0 : x1 + 1][win] = shaded[win]
+            tail = self.project(x[site] - force / f_max * 0.6 * self.radius)[:2]
+            strokes = self._arrow(tail, tip)
+            ends.append(strokes)
+            radii.append(np.tile([0.5 * px["arrow"], -1.0], (len(strokes), 1)))
+            rgbs.append(np.tile(ARROW, (len(strokes), 1)))
+        return np.concatenate(ends), np.concatenate(radii), np.concatenate(rgbs)
 
     @staticmethod
-    def _behind(
-        screen: NDArray[np.float64], depth: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Points on the frame, and how far (m) each lies behind the drawn surface at its pixel."""
+    def _gap(screen: NDArray[np.float64], depth: NDArray[np.float64]) -> NDArray[np.float64]:
+        """How far (m) each screen point lies behind the drawn surface at its pixel (inf off the frame)."""
         h, w = depth.shape
-        px, py = np.floor(screen[:, 0]).astype(int), np.floor(screen[:, 1]).astype(int)
+        px, py = np.floor(screen[:, 0]), np.floor(screen[:, 1])
         on = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-        surface = depth[py.clip(0, h - 1), px.clip(0, w - 1)]  # -inf where no surface was drawn
-        gap = np.where(on, surface - screen[:, 2], np.inf)
-        return screen, gap
+        cols, rows = np.clip(px, 0, w - 1).astype(int), np.clip(py, 0, h - 1).astype(int)
+        surface = depth[rows, cols]  # -inf where no surface was drawn
+        return np.where(on, surface - screen[:, 2], np.inf)
 
-    def _dots(
-        self,
-        screen: NDArray[np.float64],
-        radius_px: float,
-        rgb: NDArray[np.float64],
-        color: NDArray[np.float64],
-    ) -> None:
-        """Filled discs of ``rgb`` at screen points (..., >= 2), drawn on top."""
-        h, w = color.shape[:2]
-        r = int(np.ceil(radius_px))
-        oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
-        disc = ox**2 + oy**2 <= radius_px**2
-        for point in screen:
-            cx, cy = int(np.floor(point[0])), int(np.floor(point[1]))
-            px, py = (cx + ox)[disc], (cy + oy)[disc]
-            keep = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-            color[py[keep], px[keep]] = rgb
-
-    def _arrow(self, tail: NDArray[np.float64], tip: NDArray[np.float64], color: NDArray[np.float64]) -> None:
-        """A thick line from ``tail`` to ``tip`` with a head at ``tip``, drawn on top."""
+    def _arrow(self, tail: NDArray[np.float64], tip: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Segments (S, 4), px: the shaft and the two strokes of the head of an arrow ending at ``tip``."""
         shaft = tip - tail
         length = float(np.linalg.norm(shaft))
         if length < 1.0:
-            return
+            return np.array([[*tip, *tip]])
         u = shaft / length
         n = np.array([-u[1], u[0]])
-        head = min(8.0, 0.4 * length)
-        segments = [
-            (tail, tip),
-            (tip, tip - head * u + 0.5 * head * n),
-            (tip, tip - head * u - 0.5 * head * n),
-        ]
-        for a, b in segments:
-            t = np.linspace(0.0, 1.0, max(2, int(2 * np.linalg.norm(b - a))))
-            pts = a + t[:, None] * (b - a)
-            self._dots(pts, 1.2, ARROW, color)
+        head = min(4.0 * self.px["arrow"], 0.4 * length)
+        return np.array(
+            [
+                [*tail, *tip],
+                [*tip, *(tip - head * u + 0.5 * head * n)],
+                [*tip, *(tip - head * u - 0.5 * head * n)],
+            ]
+        )
+
+    def _overlay(self, color: NDArray[np.float64], batch: Any, env: int, step: int | None) -> None:
+        """Text top left (goal error, step, unstable) and, on large enough frames, a legend at the bottom."""
+        s = self.text_scale
+        pad, line_h = 3 * s, (raster.GLYPH_HEIGHT + 2) * s
+        lines = self.overlay_lines(batch, env, step)
+        masks = [raster.text_mask(line, s) for line in lines]
+        width = max(mask.shape[1] for mask in masks)
+        raster.shade_box(color, 0, 0, 2 * pad + line_h * len(lines) - 2 * s, 2 * pad + width, PANEL, 0.75)
+        error_m = self.task.goal_error_m(batch.achieved[env], batch.desired[env])
+        unstable = np.asarray(batch.unstable)[env : env + 1]
+        reached = bool(self.task.is_success(np.asarray([error_m]), unstable)[0])
+        for i, mask in enumerate(masks):
+            rgb = GOAL if i == 0 and reached else ARROW if lines[i] == "unstable" else TEXT
+            raster.stamp(color, mask, pad + i * line_h, pad, rgb)
+        if min(self.width, self.height) >= LEGEND_MIN_PX:
+            if self._legend is None:
+                self._legend = self._draw_legend()
+            row, patch = self._legend
+            color[row : row + patch.shape[0], : patch.shape[1]] = patch
+
+    def _draw_legend(self) -> tuple[int, NDArray[np.float64]]:
+        """The legend strip (its top row, its pixels): goal ring, marker disc, force arrow, each with its
+        word, on an opaque panel in the bottom-left corner (the same on every frame, so drawn once)."""
+        s, px = self.text_scale, self.px
+        height = self.legend_height
+        icon = 2.0 * px["goal"] + 2.0
+        entries = (("goal", GOAL), ("marker", MARKER), ("force", ARROW))
+        words = [raster.text_mask(word, s) for word, _ in entries]
+        width = int(np.ceil(4 * s + sum(icon + 3 * s + w.shape[1] + 8 * s for w in words)))
+        patch = np.empty((height, min(width, self.width), 3))
+        patch[:] = BACKGROUND
+        raster.shade_box(patch, 0, 0, height, width, PANEL, 0.75)
+        text_row = 2 * s
+        centre_y = text_row + 3.5 * s
+        col = 4.0 * s
+        ends, radii = [], []
+        for (word, _), mask in zip(entries, words, strict=True):
+            cx = col + 0.5 * icon
+            if word == "goal":
+                ends.append([cx, centre_y, cx, centre_y])
+                radii.append([px["goal"], px["goal"] - px["ring"]])
+            elif word == "marker":
+                ends.append([cx, centre_y, cx, centre_y])
+                radii.append([px["marker"], -1.0])
+            else:
+                ends.append([col, centre_y, col + icon, centre_y])
+                radii.append([0.5 * px["arrow"], -1.0])
+            col += icon + 3 * s
+            raster.stamp(patch, mask, text_row, round(col), TEXT)
+            col += mask.shape[1] + 8 * s
+        rgbs = np.array([rgb for _, rgb in entries])
+        raster.draw_capsules(patch, np.array(ends), np.array(radii), rgbs)
+        return self.height - height, patch
 
     def show(self, frame: Image) -> None:
         """Show ``frame`` in a matplotlib window (``"human"`` mode)."""
