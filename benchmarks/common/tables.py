@@ -37,6 +37,11 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list
     return lines
 
 
+def markdown_section(title: str, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
+    """A ``##`` heading, a blank line, the table and a blank line."""
+    return [f"## {title}", "", *markdown_table(header, rows), ""]
+
+
 def write_csv(
     path: Path,
     rows: Iterable[Mapping[str, Any]],

@@ -8,7 +8,7 @@ from typing import Any
 
 import numba
 
-from benchmarks.common import markdown_table, write_csv
+from benchmarks.common import markdown_section, markdown_table, write_csv
 from benchmarks.physics.cases import Row
 from benchmarks.physics.measure import NUMPY_ONLY, Measured
 
@@ -108,26 +108,10 @@ def kernel_table(measured: Measured) -> list[str]:
             )
         )
     header = (
-        "vertices",
-        "batch",
-        "integrator",
-        "layout",
-        "kernel us/step",
-        "CPU us/step",
-        "env-steps/s",
-        "RTF @ 1 ms",
-        "1 ms stable",
-        "kernel f32 us/step",
-        "f64 / f32",
-        "NumPy us/step",
-        "kernel speed-up",
-    )
-    return [
-        "## Kernel against the NumPy reference (float64 unless marked)",
-        "",
-        *markdown_table(header, table),
-        "",
-    ]
+        "vertices | batch | integrator | layout | kernel us/step | CPU us/step | env-steps/s | RTF @ 1 ms"
+        " | 1 ms stable | kernel f32 us/step | f64 / f32 | NumPy us/step | kernel speed-up"
+    ).split(" | ")
+    return markdown_section("Kernel against the NumPy reference (float64 unless marked)", header, table)
 
 
 def numpy_only_table(measured: Measured) -> list[str]:
@@ -161,12 +145,7 @@ def numpy_only_table(measured: Measured) -> list[str]:
         "1 ms stable",
         "note",
     )
-    return [
-        "## Integrators without a kernel (NumPy, dt = 1 ms, default options)",
-        "",
-        *markdown_table(header, table),
-        "",
-    ]
+    return markdown_section("Integrators without a kernel (NumPy, dt = 1 ms, default options)", header, table)
 
 
 def mujoco_table(measured: Measured) -> list[str]:
@@ -198,14 +177,9 @@ def mujoco_table(measured: Measured) -> list[str]:
             )
         )
     header = (
-        "vertices",
-        "MuJoCo integrator",
-        "dt s",
-        "MuJoCo us/step",
-        "kernel us/step (B = 1)",
-        "kernel speed-up",
-        "note",
-    )
+        "vertices | MuJoCo integrator | dt s | MuJoCo us/step"
+        " | kernel us/step (B = 1) | kernel speed-up | note"
+    ).split(" | ")
     return [
         title,
         "",

@@ -21,6 +21,7 @@ from cavity_env.mesh import cap_vertices
 from cavity_env.physics import Model, stable_dt, top_mode
 from cavity_env.physics import probes as probe_forces
 from cavity_env.physics.model import FloatArray
+from cavity_env.physics.stable_step import TopMode
 from cavity_env.scene import build_mesh, build_model, load_scene
 
 CONTROL_S = 0.02
@@ -46,8 +47,8 @@ class Case:
     total_mass_kg: float
     dtype: str
     model: Model
-    mode: Any
-    """The model's highest mode at rest (:func:`cavity_env.physics.top_mode`)."""
+    mode: TopMode
+    """The model's highest mode at rest (of its float64 twin)."""
     mesh_vertices: Any = field(repr=False)
     """Rest vertices of the mesh, (N, 3), m (for selections)."""
 
@@ -66,7 +67,7 @@ class Cases:
     minutes at 10242 vertices on a loaded machine)."""
 
     def __init__(self) -> None:
-        self._modes: dict[tuple[float, ...], Any] = {}
+        self._modes: dict[tuple[float, ...], TopMode] = {}
 
     def make(
         self,

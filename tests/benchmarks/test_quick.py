@@ -54,6 +54,7 @@ def test_physics_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert all(float(r["best_us_per_step"]) > 0 for r in rows if not r["note"].startswith("not timed"))
 
 
+@pytest.mark.slow  # 9-21 s: SubprocVecEnv's two workers each import SB3 and torch
 def test_envs_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """Every configuration (single, SB3's two, native and its variants), the ceiling and the profile."""
     from benchmarks.envs.cli import main
