@@ -33,10 +33,14 @@ when the axis point ``q`` lies in the feature's Voronoi region: the open prism o
 (``s_k > 0`` for its three edges, ``s_k`` the in-plane distance-like side value of :func:`_side`), the
 closed wedge of an edge (``s <= 0`` for both adjacent faces and ``0 < t < 1`` along it) or the closed
 cone of a vertex (``(q - x_v) . (x_u - x_v) <= 0`` for every neighbour ``u``). The prism, wedge and cone
-tests read the same numbers computed by the same arithmetic, so at a region boundary exactly one side
+tests read the same numbers computed by the same arithmetic (a face's prism and its edge's wedge, an
+edge's ends and its vertices' cones), so at a boundary between a feature and its sub-feature exactly one
 passes: over a flat patch a sphere gets one contact, the law's force once, over a face, an edge or a
-vertex alike. Over a concave crease two face prisms overlap and both faces push (both are true local
-minima, as in a V-groove); over a convex ridge the edge's wedge takes over between the faces.
+vertex alike. Two faces read different numbers for their shared edge; on a flat patch both can pass
+only within round-off (~1e-16 edge lengths) of it. Over a concave crease two face prisms truly overlap
+and both faces push (both are local minima, as in a V-groove); over a convex ridge the edge's wedge
+takes over between the faces. For a shaft each feature tests its own closest point, so the same holds
+up to the round-off of those points.
 
 Degenerate cases
 ----------------
@@ -47,6 +51,9 @@ Degenerate cases
   acting at the middle of the line contact. Edges and vertices bordering a piece in contact (and faces
   bordering an edge piece) are the seams of that line contact and do not count again. The law is per
   contact, not per unit length: a shaft lying flat pushes as hard as its tip pressed to the same depth.
+  As a shaft tilts through parallel, the force's magnitude is continuous but its point jumps between the
+  lower end and the middle (a point law on a line contact cannot do better); all line pieces of one
+  tool share one law's worth, so two separate line contacts of a shaft split it.
 - Axis crossing a face (distance 0 or the segment piercing the plane inside the face): the normal is
   the face normal, on the side of the shaft's far end (the side the tool came from), else of the tip,
   else the outward side; a sphere centre exactly on a face is taken on the outward side. A tool that
@@ -54,15 +61,15 @@ Degenerate cases
 - Edge or vertex contact at a distance ``<= DEGENERATE_TOL * radius``: the normal is the (normalised)
   sum of the adjacent faces' normals, on the side chosen as above; zero force where no normal exists.
 
-The reference evaluates every tool-feature pair; the kernel adds a conservative bounding-sphere broad
-phase that never changes a result.
+The reference evaluates every tool-feature pair; the kernel adds a conservative broad phase (vertices
+within radius + longest edge of the shaft) that never changes a result.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -381,39 +388,172 @@ class ToolContact:
     """Deepest penetration of each tool over its contacts, (B, T), m; 0 without contact."""
 
 
+class _Operands(NamedTuple):
+    """The query's arrays, broadcast as (B, T, K, ...) with K the feature axis; float64."""
+
+    x: FloatArray  # surface positions (B, N, 3)
+    p0: FloatArray  # tip centres (B, T, 1, 3)
+    pf: FloatArray  # far ends of the shafts (B, T, 1, 3)
+    a: FloatArray  # unit axes (1, T, 1, 3)
+    length: FloatArray  # shaft lengths (1, T, 1)
+    r: FloatArray  # radii (1, T, 1)
+    normal: FloatArray  # unit face normals (B, F, 3)
+    w: FloatArray  # in-plane edge normals of the face slots (B, F, 3, 3)
+    wsq: FloatArray  # their squared lengths (B, F, 3)
+
+    @property
+    def capsule(self) -> NDArray[np.bool_]:
+        """Tools with a shaft, (1, T, 1)."""
+        return self.length > 0
+
+    def at(self, sigma: FloatArray) -> FloatArray:
+        """Points ``p0 + sigma a`` of the shafts, (..., 3)."""
+        return self.p0 + sigma[..., None] * self.a
+
+
 @dataclass
-class _Contacts:
-    """Flat list of contacts of every kind, for one scatter."""
+class _Found:
+    """Candidate contacts of one feature kind, (B, T, K) each; ``mask`` says which count."""
 
-    env: list[IntArray]
-    tool: list[IntArray]
-    vid: list[IntArray]
-    lam: list[FloatArray]
-    point: list[FloatArray]
-    normal: list[FloatArray]
-    delta: list[FloatArray]
-    weight: list[FloatArray]
+    mask: NDArray[np.bool_]
+    vid: IntArray  # (K, 3) vertices sharing the force
+    lam: FloatArray  # (B, T, K, 3) their barycentric weights
+    point: FloatArray  # (B, T, K, 3) surface point, m
+    normal: FloatArray  # (B, T, K, 3) from the surface to the axis
+    delta: FloatArray  # penetration, m
+    stretch: FloatArray  # length of a line piece, m (0 for point contacts)
 
-    def add(
-        self,
-        mask: NDArray[np.bool_],
-        vid: IntArray,
-        lam: FloatArray,
-        point: FloatArray,
-        normal: FloatArray,
-        delta: FloatArray,
-        weight: FloatArray,
-    ) -> None:
-        """Append the contacts where ``mask`` (B, T, K) holds; ``vid`` is broadcast to (B, T, K, 3)."""
-        b, t, k = np.nonzero(mask)
-        self.env.append(b)
-        self.tool.append(t)
-        self.vid.append(np.broadcast_to(vid, (*mask.shape, 3))[b, t, k])
-        self.lam.append(lam[b, t, k])
-        self.point.append(point[b, t, k])
-        self.normal.append(normal[b, t, k])
-        self.delta.append(delta[b, t, k])
-        self.weight.append(np.broadcast_to(weight, mask.shape)[b, t, k])
+
+def _face_weights(op: _Operands, topo: ContactTopology, q: FloatArray) -> tuple[FloatArray, ...]:
+    """Side values (B, T, F, 3), barycentric weights (B, T, F, 3) and surface points (B, T, F, 3) of the
+    axis points ``q`` (B, T, F, 3) over each face."""
+    s = _side(q[..., None, :], op.x[:, topo.slot_lo][:, None], op.w[:, None])
+    beta = _div(np.maximum(s, 0.0), op.wsq[:, None])
+    lam = beta * _div(np.ones(beta.shape[:-1]), beta[..., 0] + beta[..., 1] + beta[..., 2])[..., None]
+    xf = op.x[:, topo.faces][:, None]
+    point = lam[..., 0:1] * xf[..., 0, :] + lam[..., 1:2] * xf[..., 1, :] + lam[..., 2:3] * xf[..., 2, :]
+    return s, lam, point
+
+
+def _faces(op: _Operands, topo: ContactTopology) -> tuple[_Found, _Found]:
+    """Face-interior contacts: point contacts and line pieces (shaft parallel to the face)."""
+    nb = op.normal[:, None]
+    # The plane distance along the shaft is |c0 + sigma c1|.
+    c0 = _dot(op.p0 - op.x[:, topo.faces[:, 0]][:, None], nb)
+    c1 = _dot(op.a, nb)
+    cf = c0 + op.length * c1
+    par = op.capsule & (np.abs(c1) <= PARALLEL_TOL)
+    pierce = op.capsule & ~par & (c0 * cf <= 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = np.where(
+            pierce, op.length * c0 / (c0 - cf), np.where(np.abs(c0) <= np.abs(cf), 0.0, op.length)
+        )
+    sigma = np.minimum(np.maximum(sigma, 0.0), op.length)
+    s, lam, point = _face_weights(op, topo, op.at(sigma))
+    side = np.where(cf != 0, np.sign(cf), np.where(c0 != 0, np.sign(c0), 1.0))
+    normal = side[..., None] * nb
+    delta = op.r - np.abs(c0 + sigma * c1)
+    points = _Found(
+        ~par & np.all(s > 0, axis=-1) & (delta > 0), topo.faces, lam, point, normal, delta, 0 * delta
+    )
+
+    # Pieces: the stretch of shaft over the open prism, s0_k + sigma g_k > 0 for each slot.
+    xl, wb = op.x[:, topo.slot_lo][:, None], op.w[:, None]
+    s0, g = _side(op.p0[..., None, :], xl, wb), _dot(op.a[..., None, :], wb)
+    root = -s0 / np.where(g != 0, g, 1.0)
+    lo = np.minimum(np.maximum(np.max(np.where(g > 0, root, 0.0), axis=-1), 0.0), op.length)
+    hi = np.minimum(np.maximum(np.min(np.where(g < 0, root, np.inf), axis=-1), 0.0), op.length)
+    empty = np.any((g == 0) & (s0 <= 0), axis=-1)
+    stretch = np.where(par & ~empty & (hi > lo), hi - lo, 0.0)
+    middle = 0.5 * (lo + hi)
+    s_m, lam_m, point_m = _face_weights(op, topo, op.at(np.where(stretch > 0, middle, 0.0)))
+    delta_m = op.r - np.abs(c0 + middle * c1)
+    mask = (stretch > 0) & (delta_m > 0) & np.all(s_m > 0, axis=-1)
+    return points, _Found(mask, topo.faces, lam_m, point_m, normal, delta_m, stretch)
+
+
+def _edges(op: _Operands, topo: ContactTopology, face_piece: NDArray[np.bool_]) -> tuple[_Found, _Found]:
+    """Edge contacts: point contacts off the seams of face pieces, and line pieces (shaft parallel)."""
+    ei, ej = topo.edges[:, 0], topo.edges[:, 1]
+    xi, xj = op.x[:, ei][:, None], op.x[:, ej][:, None]  # (B, 1, E, 3)
+    e = xj - xi
+    ee = _dot(e, e)
+    rel = op.p0 - xi
+    bb, cc, ff = _dot(op.a, e), _dot(op.a, rel), _dot(e, rel)
+    denom = ee - bb * bb
+    par = op.capsule & (denom <= PARALLEL_TOL**2 * ee) & (ee > 0)
+    length = op.length
+    # Closest pair between the shaft and the edge segment (Ericson 2005, 5.1.9, with a unit axis).
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sig = np.minimum(np.maximum((bb * ff - cc * ee) / denom, 0.0), length)
+        t = (bb * sig + ff) / ee
+        sig = np.where(t < 0, np.minimum(np.maximum(-cc, 0.0), length), sig)
+        sig = np.where(t > 1, np.minimum(np.maximum(bb - cc, 0.0), length), sig)
+        sig = np.where(op.capsule & ~par & (ee > 0), sig, 0.0)
+    # Pieces: the stretch with 0 < ff + sigma bb < ee (|bb| ~ |e| > 0 when parallel).
+    bb_par = np.where(par, bb, 1.0)
+    r_lo, r_hi = -ff / bb_par, (ee - ff) / bb_par
+    e_lo = np.minimum(np.maximum(np.where(bb > 0, r_lo, r_hi), 0.0), length)
+    e_hi = np.minimum(np.maximum(np.where(bb > 0, r_hi, r_lo), 0.0), length)
+    stretch = np.where(par & (e_hi > e_lo), e_hi - e_lo, 0.0)
+    sig = np.where(stretch > 0, 0.5 * (e_lo + e_hi), sig)
+
+    fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    has_b = fb >= 0
+    fb0, kb0 = np.where(has_b, fb, 0), np.where(has_b, topo.edge_slots[:, 1], 0)
+    q = op.at(sig)
+    ai, aj = _dot(q - xi, xj - xi), _dot(q - xj, xi - xj)
+    sa = _side(q, xi, op.w[:, fa, topo.edge_slots[:, 0]][:, None])
+    sb = _side(q, xi, op.w[:, fb0, kb0][:, None])
+    wedge = (ai > 0) & (aj > 0) & (sa <= 0) & (~has_b | (sb <= 0))
+    lam_j, lam_i = _div(ai, ai + aj), _div(aj, ai + aj)
+    point = lam_i[..., None] * xi + lam_j[..., None] * xj
+    dvec = q - point
+    dist = np.sqrt(_dot(dvec, dvec))
+    fallback = _unit(op.normal[:, fa] + np.where(has_b[:, None], op.normal[:, fb0], 0.0))[:, None]
+    fallback = _side_sign(op.pf, op.p0, point, fallback)[..., None] * fallback
+    normal = _direction_or(dvec, dist, op.r, fallback)
+    delta = op.r - dist
+    touching = wedge & (delta > 0)
+    lam = np.stack([lam_i, lam_j, np.zeros_like(lam_i)], axis=-1)
+    vid = np.stack([ei, ej, ei], axis=-1)
+    seam = face_piece[..., fa] | (has_b & face_piece[..., fb0])
+    points = _Found(touching & ~par & ~seam, vid, lam, point, normal, delta, 0 * delta)
+    return points, _Found(touching & (stretch > 0), vid, lam, point, normal, delta, stretch)
+
+
+def _vertices(
+    op: _Operands, topo: ContactTopology, face_piece: NDArray[np.bool_], edge_piece: NDArray[np.bool_]
+) -> _Found:
+    """Vertex contacts: the shaft's closest point to each vertex, inside the vertex's cone, off seams."""
+    xv = op.x[:, None]  # (B, 1, N, 3)
+    sv = np.minimum(np.maximum(_dot(xv - op.p0, op.a), 0.0), op.length)
+    qv = op.at(sv)
+    ptr, nbr, fptr = topo.vertex_edges_ptr, topo.vertex_nbrs, topo.vertex_faces_ptr
+    owner = np.repeat(np.arange(topo.n_vertices), np.diff(ptr))
+    x_own = op.x[:, owner][:, None]
+    out = _dot(qv[:, :, owner] - x_own, op.x[:, nbr][:, None] - x_own) > 0
+    cone = np.bitwise_or.reduceat(out.astype(np.int8), ptr[:-1], axis=-1) == 0
+    seam = np.bitwise_or.reduceat(face_piece[..., topo.vertex_faces].astype(np.int8), fptr[:-1], axis=-1)
+    seam |= np.bitwise_or.reduceat(edge_piece[..., topo.vertex_edges].astype(np.int8), ptr[:-1], axis=-1)
+    dvec = qv - xv
+    dist = np.sqrt(_dot(dvec, dvec))
+    fallback = _unit(np.add.reduceat(op.normal[:, topo.vertex_faces], fptr[:-1], axis=1))[:, None]
+    fallback = _side_sign(op.pf, op.p0, xv, fallback)[..., None] * fallback
+    delta = op.r - dist
+    lam = np.zeros((*dist.shape, 3))
+    lam[..., 0] = 1.0
+    vid = np.repeat(np.arange(topo.n_vertices)[:, None], 3, axis=1)
+    point = np.broadcast_to(xv, qv.shape)
+    return _Found(
+        cone & (seam == 0) & (delta > 0),
+        vid,
+        lam,
+        point,
+        _direction_or(dvec, dist, op.r, fallback),
+        delta,
+        0 * delta,
+    )
 
 
 def _check_tool_args(
@@ -450,180 +590,66 @@ def tool_contact(
     (B, T, 3), m. ``tool_velocity``: tool translation velocities, (B, T, 3), m/s.
     """
     _check_tool_args(topo, tools, x, v, tip_m, tool_velocity)
-    dtype = np.result_type(x.dtype, np.float32)
-    xs, p0 = np.asarray(x, np.float64), np.asarray(tip_m, np.float64)[:, :, None]  # (B, T, 1, 3)
-    a = tools.axis[None, :, None]  # (1, T, 1, 3)
-    length, r = tools.length_m[None, :, None], tools.radius_m[None, :, None]
-    pf = p0 + length[..., None] * a
-    capsule = length > 0
-    normal, w, wsq = _face_frames(xs, topo)
-    f = topo.faces
-    xl = xs[:, topo.slot_lo][:, None]  # (B, 1, F, 3 slots, 3)
-    wb, wsqb, nb = w[:, None], wsq[:, None], normal[:, None]
-    found = _Contacts([], [], [], [], [], [], [], [])
-
-    def face_point(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Side values (.., 3), barycentric weights (.., 3) and the surface point of q over each face."""
-        s = _side(q[..., None, :], xl, wb)
-        beta = _div(np.maximum(s, 0.0), wsqb)
-        lam = beta * _div(np.ones(beta.shape[:-1]), beta[..., 0] + beta[..., 1] + beta[..., 2])[..., None]
-        xf = xs[:, f][:, None]
-        point = lam[..., 0:1] * xf[..., 0, :] + lam[..., 1:2] * xf[..., 1, :] + lam[..., 2:3] * xf[..., 2, :]
-        return s, lam, point
-
-    # Faces: the plane distance along the shaft is |c0 + sigma c1|.
-    c0 = _dot(p0 - xs[:, f[:, 0]][:, None], nb)
-    c1 = _dot(a, nb)
-    cf = c0 + length * c1
-    par_f = capsule & (np.abs(c1) <= PARALLEL_TOL)
-    pierce = capsule & ~par_f & (c0 * cf <= 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.where(pierce, length * c0 / (c0 - cf), np.where(np.abs(c0) <= np.abs(cf), 0.0, length))
-    sigma = np.minimum(np.maximum(sigma, 0.0), length)
-    s, lam, point = face_point(p0 + sigma[..., None] * a)
-    side = np.where(cf != 0, np.sign(cf), np.where(c0 != 0, np.sign(c0), 1.0))
-    n_face = side[..., None] * nb
-    delta_f = r - np.abs(c0 + sigma * c1)
-    point_f = ~par_f & np.all(s > 0, axis=-1) & (delta_f > 0)
-
-    # Face pieces: the stretch of shaft over the open prism, s0_k + sigma g_k > 0 for each slot.
-    s0, g = _side(p0[..., None, :], xl, wb), _dot(a[..., None, :], wb)
-    root = -s0 / np.where(g != 0, g, 1.0)
-    lo = np.minimum(np.maximum(np.max(np.where(g > 0, root, 0.0), axis=-1), 0.0), length)
-    hi = np.minimum(np.maximum(np.min(np.where(g < 0, root, np.inf), axis=-1), 0.0), length)
-    empty = np.any((g == 0) & (s0 <= 0), axis=-1)
-    len_f = np.where(par_f & ~empty & (hi > lo), hi - lo, 0.0)
-    sig_m = 0.5 * (lo + hi)
-    s_m, lam_m, point_m = face_point(p0 + np.where(len_f > 0, sig_m, 0.0)[..., None] * a)
-    delta_m = r - np.abs(c0 + sig_m * c1)
-    piece_f = (len_f > 0) & (delta_m > 0) & np.all(s_m > 0, axis=-1)
-
-    # Edges: closest pair between the shaft and the edge segment (Ericson 2005, 5.1.9, unit axis).
-    ei, ej = topo.edges[:, 0], topo.edges[:, 1]
-    xi, xj = xs[:, ei][:, None], xs[:, ej][:, None]  # (B, 1, E, 3)
-    e = xj - xi
-    ee = _dot(e, e)
-    rel = p0 - xi
-    bb, cc, ff = _dot(a, e), _dot(a, rel), _dot(e, rel)
-    denom = ee - bb * bb
-    par_e = capsule & (denom <= PARALLEL_TOL**2 * ee) & (ee > 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sig = np.minimum(np.maximum((bb * ff - cc * ee) / denom, 0.0), length)
-        t = (bb * sig + ff) / ee
-        sig = np.where(t < 0, np.minimum(np.maximum(-cc, 0.0), length), sig)
-        sig = np.where(t > 1, np.minimum(np.maximum(bb - cc, 0.0), length), sig)
-        sig = np.where(capsule & ~par_e & (ee > 0), sig, 0.0)
-    # Edge pieces: the stretch with 0 < ff + sigma bb < ee (|bb| ~ |e| > 0 when parallel).
-    bb_par = np.where(par_e, bb, 1.0)
-    r_lo, r_hi = -ff / bb_par, (ee - ff) / bb_par
-    e_lo = np.minimum(np.maximum(np.where(bb > 0, r_lo, r_hi), 0.0), length)
-    e_hi = np.minimum(np.maximum(np.where(bb > 0, r_hi, r_lo), 0.0), length)
-    len_e = np.where(par_e & (e_hi > e_lo), e_hi - e_lo, 0.0)
-    sig = np.where(len_e > 0, 0.5 * (e_lo + e_hi), sig)
-    fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
-    ka, kb = topo.edge_slots[:, 0], topo.edge_slots[:, 1]
-    has_b = fb >= 0
-    fb0, kb0 = np.where(has_b, fb, 0), np.where(has_b, kb, 0)
-    q = p0 + sig[..., None] * a
-    ai, aj = _dot(q - xi, xj - xi), _dot(q - xj, xi - xj)
-    sa = _side(q, xi, w[:, fa, ka][:, None])
-    sb = _side(q, xi, w[:, fb0, kb0][:, None])
-    wedge = (ai > 0) & (aj > 0) & (sa <= 0) & (~has_b | (sb <= 0))
-    lam_j = _div(ai, ai + aj)
-    lam_i = _div(aj, ai + aj)
-    point_e = lam_i[..., None] * xi + lam_j[..., None] * xj
-    dvec = q - point_e
-    dist = np.sqrt(_dot(dvec, dvec))
-    n_fall = _unit(normal[:, fa] + np.where(has_b[:, None], normal[:, fb0], 0.0))[:, None]
-    n_fall = _side_sign(pf, p0, point_e, n_fall)[..., None] * n_fall
-    n_edge = _direction_or(dvec, dist, r, n_fall)
-    delta_e = r - dist
-    in_e = wedge & (delta_e > 0)
-    piece_e = in_e & (len_e > 0)
-    point_e_ok = in_e & ~par_e & ~piece_f[..., fa] & ~(has_b & piece_f[..., fb0])
-
-    # Faces bordering an edge piece are its seam.
-    point_f &= ~np.any(piece_e[..., topo.face_edges], axis=-1)
-
-    # Vertices: the shaft's closest point to each vertex, inside the vertex's cone.
-    xv = xs[:, None]  # (B, 1, N, 3)
-    sv = np.minimum(np.maximum(_dot(xv - p0, a), 0.0), length)
-    qv = p0 + sv[..., None] * a
-    ptr, nbr = topo.vertex_edges_ptr, topo.vertex_nbrs
-    owner = np.repeat(np.arange(topo.n_vertices), np.diff(ptr))
-    out = _dot(qv[:, :, owner] - xs[:, owner][:, None], xs[:, nbr][:, None] - xs[:, owner][:, None]) > 0
-    cone = np.bitwise_or.reduceat(out.astype(np.int8), ptr[:-1], axis=-1) == 0
-    fptr = topo.vertex_faces_ptr
-    seam = np.bitwise_or.reduceat(piece_f[..., topo.vertex_faces].astype(np.int8), fptr[:-1], axis=-1)
-    seam |= np.bitwise_or.reduceat(piece_e[..., topo.vertex_edges].astype(np.int8), ptr[:-1], axis=-1)
-    dvec_v = qv - xv
-    dist_v = np.sqrt(_dot(dvec_v, dvec_v))
-    n_vert = _unit(np.add.reduceat(normal[:, topo.vertex_faces], fptr[:-1], axis=1))[:, None]
-    n_vert = _side_sign(pf, p0, xv, n_vert)[..., None] * n_vert
-    n_v = _direction_or(dvec_v, dist_v, r, n_vert)
-    delta_v = r - dist_v
-    point_v = cone & (seam == 0) & (delta_v > 0)
-
+    xs, p0 = np.asarray(x, np.float64), np.asarray(tip_m, np.float64)[:, :, None]
+    a, length = tools.axis[None, :, None], tools.length_m[None, :, None]
+    op = _Operands(
+        xs, p0, p0 + length[..., None] * a, a, length, tools.radius_m[None, :, None], *_face_frames(xs, topo)
+    )
+    face_points, face_pieces = _faces(op, topo)
+    edge_points, edge_pieces = _edges(op, topo, face_pieces.mask)
+    face_points.mask &= ~np.any(edge_pieces.mask[..., topo.face_edges], axis=-1)  # seams of edge pieces
+    vertex_points = _vertices(op, topo, face_pieces.mask, edge_pieces.mask)
     # Line contacts share one law's worth between their pieces, by stretch length.
-    total = np.sum(np.where(piece_f, len_f, 0.0), axis=-1) + np.sum(np.where(piece_e, len_e, 0.0), axis=-1)
-    share_f = _div(len_f, total[..., None])
-    share_e = _div(len_e, total[..., None])
-
-    lam_e = np.stack([lam_i, lam_j, np.zeros_like(lam_i)], axis=-1)
-    vid_e = np.stack([ei, ej, ei], axis=-1)
-    lam_v = np.zeros((*dist_v.shape, 3))
-    lam_v[..., 0] = 1.0
-    vid_v = np.repeat(np.arange(topo.n_vertices)[:, None], 3, axis=1)
-    one = np.ones(())
-    found.add(point_f, f, lam, point, n_face, delta_f, one)
-    found.add(piece_f, f, lam_m, point_m, n_face, delta_m, share_f)
-    found.add(point_e_ok, vid_e, lam_e, point_e, n_edge, delta_e, one)
-    found.add(piece_e, vid_e, lam_e, point_e, n_edge, delta_e, share_e)
-    found.add(point_v, vid_v, lam_v, np.broadcast_to(xv, qv.shape), n_v, delta_v, one)
+    total = sum(np.sum(np.where(p.mask, p.stretch, 0.0), axis=-1) for p in (face_pieces, edge_pieces))
+    found = (face_points, face_pieces, edge_points, edge_pieces, vertex_points)
+    weights = [
+        np.ones(()),
+        _div(face_pieces.stretch, total[..., None]),
+        np.ones(()),
+        _div(edge_pieces.stretch, total[..., None]),
+        np.ones(()),
+    ]
     return _apply(
         tools,
         found,
+        weights,
         np.asarray(v, np.float64),
         p0[:, :, 0],
         np.asarray(tool_velocity, np.float64),
-        x.shape,
-        dtype,
+        np.result_type(x.dtype, np.float32),
     )
 
 
 def _apply(
     tools: Tools,
-    c: _Contacts,
+    found: tuple[_Found, ...],
+    weights: list[FloatArray],
     v: FloatArray,
     p0: FloatArray,
     tool_v: FloatArray,
-    shape: tuple[int, ...],
     dtype: Any,
 ) -> ToolContact:
     """The law at every contact, scattered to vertices (barycentric) and tools (minus the sum)."""
-    b, t, vid, lam = (
-        np.concatenate(c.env),
-        np.concatenate(c.tool),
-        np.concatenate(c.vid),
-        np.concatenate(c.lam),
-    )
-    point, n, delta, weight = (
-        np.concatenate(c.point),
-        np.concatenate(c.normal),
-        np.concatenate(c.delta),
-        np.concatenate(c.weight),
-    )
+    parts: list[tuple[Any, ...]] = []
+    for c, weight in zip(found, weights, strict=True):
+        b, t, k = np.nonzero(c.mask)
+        vid = np.broadcast_to(c.vid, (*c.mask.shape, 3))[b, t, k]
+        w = np.broadcast_to(weight, c.mask.shape)[b, t, k]
+        parts.append((b, t, vid, c.lam[b, t, k], c.point[b, t, k], c.normal[b, t, k], c.delta[b, t, k], w))
+    b, t, vid, lam, point, n, delta, weight = (np.concatenate(col) for col in zip(*parts, strict=True))
+    shape = (v.shape[0], tools.n_tools)
     vs = lam[:, 0:1] * v[b, vid[:, 0]] + lam[:, 1:2] * v[b, vid[:, 1]] + lam[:, 2:3] * v[b, vid[:, 2]]
     v_rel = vs - tool_v[b, t]
     rate = _dot(n, v_rel)
-    fn = hunt_crossley(tools.law, delta, rate)
-    force = weight[:, None] * (friction_force(tools.law, fn, v_rel - rate[:, None] * n) - fn[:, None] * n)
-    vertex_force = np.zeros(shape)
-    for k in range(3):
-        np.add.at(vertex_force, (b, vid[:, k]), lam[:, k : k + 1] * force)
-    tool_force = np.zeros((shape[0], tools.n_tools, 3))
+    fn = hunt_crossley(tools.law, delta, rate)  # Hunt & Crossley normal force
+    ft = friction_force(tools.law, fn, v_rel - rate[:, None] * n)  # regularised Coulomb friction
+    force = weight[:, None] * (ft - fn[:, None] * n)  # on the surface: pushed along -n
+    vertex_force = np.zeros(v.shape)
+    for j in range(3):  # barycentric sharing (Bridson, Fedkiw & Anderson 2002)
+        np.add.at(vertex_force, (b, vid[:, j]), lam[:, j : j + 1] * force)
+    tool_force = np.zeros((*shape, 3))
     tool_torque = np.zeros_like(tool_force)
-    penetration = np.zeros((shape[0], tools.n_tools))
+    penetration = np.zeros(shape)
     np.subtract.at(tool_force, (b, t), force)
     np.subtract.at(tool_torque, (b, t), _cross(point - p0[b, t], force))
     np.maximum.at(penetration, (b, t), delta)
@@ -642,7 +668,7 @@ def plane_contact(planes: Planes, x: FloatArray, v: FloatArray) -> FloatArray:
     point, normal = planes.point_m[None, :, None], planes.normal[None, :, None]  # (1, P, 1, 3)
     delta = -_dot(xs - point, normal)
     rate = -_dot(vs, normal)
-    fn = np.where(delta > 0, hunt_crossley(planes.law, delta, rate), 0.0)
+    fn = np.where(delta > 0, hunt_crossley(planes.law, delta, rate), 0.0)  # Hunt & Crossley
     vt = vs - _dot(vs, normal)[..., None] * normal
     force = fn[..., None] * normal + friction_force(planes.law, fn, vt)
     out = force[:, 0]

@@ -7,10 +7,15 @@ call :func:`tool_contact_env` and :func:`plane_contact_env` directly. Vectors ar
 (registers, no allocation). Everything is computed in float64 whatever the storage dtype; the per-env
 functions *add* vertex forces into the caller's buffer.
 
-One pass per tool: faces (bounding-sphere broad phase, then line-contact pieces), edges (pieces and point
-contacts), faces again (point contacts, unless on the seam of an edge piece), vertices, then the pieces
-with their shares. The broad phase is conservative (a feature outside it cannot be within the radius),
-so the result is the reference's, summed in another order.
+Per tool: a broad phase, then faces (line-contact pieces and point candidates), edges (pieces and point
+contacts), faces again (point contacts, unless on the seam of an edge piece), vertices, and the pieces
+with their shares. Broad phase: any point of a triangle lies within its longest edge of each of its
+vertices, so a feature within ``r`` of the shaft has all its vertices within ``r + rho`` of it (``rho``
+the longest edge of the surface, one pass over the edges per state). One pass over the vertices per
+tool finds them; only the faces and edges all of whose vertices are within reach, and those vertices,
+are tested. Cheaper than face-vs-tool bounding spheres (no per-face square root, no pass over all faces
+per tool), conservative like them, so the result is the reference's, summed in another order. Face
+frames (normal, in-plane edge normals) are computed on demand, once per state.
 """
 
 from __future__ import annotations
