@@ -69,7 +69,7 @@ def patch_points() -> dict[str, tuple[float, float]]:
     """Named points over the interior of the patch: vertices, edge midpoints, face centroids, near-misses."""
     eps = 1e-12
     return {
-        "vertex": (3 * H, 3 * H),
+        "vertex_valence8": (3 * H, 3 * H),
         "vertex_valence4": (3 * H, 2 * H),
         "edge_x": (3.5 * H, 3 * H),
         "edge_y": (3 * H, 2.5 * H),
@@ -461,7 +461,7 @@ def test_degenerate_contacts_are_finite(name: str) -> None:
     r = 0.004
     pts = patch_points()
     spheres = C.Tools.spheres([r], LAW)
-    for where in ("face_centre", "edge_x", "edge_diagonal", "vertex"):
+    for where in ("face_centre", "edge_x", "edge_diagonal", "vertex_valence8", "vertex_valence4"):
         out = query(name, x, faces, spheres, np.array([[*pts[where], 0.0]]))
         np.testing.assert_allclose(out.tool_force[0, 0], [0, 0, law_force(r)], rtol=1e-12, atol=1e-14)
     piercing = C.Tools([r], [2 * H], [(0.3, 0.1, 1.0)], LAW)  # tip below, shaft up through the patch

@@ -570,7 +570,8 @@ def pack_tools(tools: Tools) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 
 def make_scratch(topo: ContactTopology) -> tuple[Any, ...]:
-    """Work arrays of :func:`tool_contact_env` for one topology (reusable, one caller at a time)."""
+    """Work arrays of :func:`tool_contact_env` for one topology: reusable across calls and states (stamps,
+    nothing to clear), one per thread."""
     n_faces, n_edges, n_vertices = topo.faces.shape[0], topo.edges.shape[0], topo.n_vertices
     return (
         np.zeros((n_faces, N_FRAME)),  # FRAME
