@@ -28,6 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
@@ -92,6 +93,12 @@ class CavityReachSB3VecEnv(VecEnv):
     """SB3 ``VecEnv`` over a :class:`~cavity_env.envs.vector.CavityReachVectorEnv` (see the module doc)."""
 
     def __init__(self, venv: CavityReachVectorEnv, flatten: bool = False) -> None:
+        if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
+            raise ValueError(
+                f"the SB3 adapter needs a same-step vector env (SB3's VecEnv contract), got"
+                f" {venv.autoreset_mode}: build it with CavityReachVectorEnv(..., autoreset_mode='SameStep')"
+                " or use make_sb3_vec_env()"
+            )
         self.vector_env = venv
         """The native vector env this adapts."""
         self.flatten = bool(flatten)
@@ -225,8 +232,9 @@ def make_sb3_vec_env(
         num_envs=num_envs,
         scenario=DEFAULT_SCENARIO if scenario is None else scenario,
         max_episode_steps=max_episode_steps,
+        autoreset_mode=AutoresetMode.SAME_STEP,  # SB3's VecEnv contract
         render_mode=render_mode,
-        **dict(overrides or {}),
+        overrides=overrides,
     )
     env: VecEnv = CavityReachSB3VecEnv(venv, flatten=flatten)
     if seed is not None:

@@ -82,7 +82,8 @@ def vector_digest(name: str, steps: int = 12, num_envs: int = 3) -> str:
         num_envs=num_envs,
         vectorization_mode="vector_entry_point",
         scenario=name,
-        **{"episode.max_steps": 5},
+        autoreset_mode="SameStep",  # the mode the digests were pinned in
+        overrides={"episode.max_steps": 5},
     )
     h = hashlib.sha256()
     rng = np.random.default_rng(11)

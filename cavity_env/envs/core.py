@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import task as T
 from cavity_env.envs.task import Task
-from cavity_env.physics import Control, Inspection
+from cavity_env.physics import Control, Inspection, IntegrationError
 from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import State
 
@@ -140,7 +140,11 @@ def _commit(
 
 
 def reset(
-    task: Task, batch: Batch, envs: Sequence[int], rngs: Sequence[np.random.Generator]
+    task: Task,
+    batch: Batch,
+    envs: Sequence[int],
+    rngs: Sequence[np.random.Generator],
+    sites: IntArray | None = None,
 ) -> dict[str, Any]:
     """Start new episodes for ``envs`` (indices into the batch), env ``envs[i]`` drawing from ``rngs[i]``.
 
@@ -155,7 +159,7 @@ def reset(
             key: np.zeros(0, dtype=bool if key in ("is_success", "unstable") else np.float64)
             for key in RESET_INFO_KEYS
         }
-    episodes = task.sample_episodes(rngs)
+    episodes = task.sample_episodes(rngs, sites)
     model = task.model
     rest_state = model.state(idx.size)
     batch.physics.x[idx] = rest_state.x
@@ -185,6 +189,32 @@ def reset(
     }
 
 
+def advance_isolated(task: Task, state: State, f_ext: FloatArray) -> tuple[State, BoolArray]:
+    """One control period of the whole batch, and which envs' integrator gave up, (B,).
+
+    An integrator that gives up (:class:`~cavity_env.physics.IntegrationError`: implicit Euler's
+    solver, the adaptive scheme's step limit) raises for the whole call. Then each env is advanced on
+    its own, so only the ones that fail are flagged (keeping their state; the caller does not commit
+    it), and the others get exactly the result they would have had alone.
+    """
+    try:
+        return task.simulator.advance(state, Control(f_ext)), np.zeros(state.x.shape[0], dtype=bool)
+    except IntegrationError:
+        if state.x.shape[0] == 1:
+            return State(x=state.x.copy(), v=state.v.copy()), np.ones(1, dtype=bool)
+    x, v = state.x.copy(), state.v.copy()
+    gave_up = np.zeros(state.x.shape[0], dtype=bool)
+    for b in range(state.x.shape[0]):
+        one = State(x=state.x[b : b + 1], v=state.v[b : b + 1])
+        try:
+            moved = task.simulator.advance(one, Control(f_ext[b : b + 1]))
+        except IntegrationError:
+            gave_up[b] = True
+            continue
+        x[b], v[b] = moved.x[0], moved.v[0]
+    return State(x=x, v=v), gave_up
+
+
 def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray) -> dict[str, NDArray[Any]]:
     """Advance every env one control period under checked actions (B, K * P) from
     :meth:`Task.check_action <cavity_env.envs.task.Task.check_action>`.
@@ -195,10 +225,10 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
     forces = task.probe_forces(batch.frames, action)
     f_ext = physics_probes.vertex_forces(batch.weights, forces)
     with np.errstate(all="ignore"):  # a diverging state overflows on purpose; the guard decides
-        new = task.simulator.advance(batch.physics, Control(f_ext))
+        new, gave_up = advance_isolated(task, batch.physics, f_ext)
         obs = task.observe(new.x, new.v, batch.sites, forces)
         inspection = task.simulator.inspect(new)
-        bad = inspection.unstable | ~T.in_bounds(obs)
+        bad = inspection.unstable | ~T.in_bounds(obs) | gave_up
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
     _commit(task, batch, ~bad, new, inspection, forces, obs32)
     batch.unstable |= bad

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Mapping
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.wrappers import TimeLimit
 
 from cavity_env.envs import core
@@ -69,19 +71,29 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
     The rest shape at zero velocity; new probe sites and a new goal each episode.
 
     ## Episode End
-    Terminated when the simulation diverges (``info["unstable"]``; the last finite observation is
-    returned) or, with ``[episode] hold_steps > 0``, after holding success that many steps.
+    Terminated when the simulation diverges (``info["unstable"]``, also when an implicit or
+    adaptive integrator gives up; the last finite observation is returned) or, with ``[episode]
+    hold_steps > 0``, after holding success that many steps.
     Truncated by Gymnasium's ``TimeLimit`` after the scene's ``[episode] max_steps``: the registered
     entry point applies it with the loaded scene's value, so ``gym.make("CavityReach-v0",
     scenario="colon")`` or ``**{"episode.max_steps": 200}`` gets the right limit. (Passing
     ``max_episode_steps=`` to ``gym.make`` adds a second, outer limit that can only shorten episodes.)
+    Stepping a terminated episode (or before the first reset) raises ``gymnasium.error.ResetNeeded``.
 
     ## Arguments
-    * ``scenario``: scene name in ``scenarios/`` (default ``"sphere"``), a path to a TOML file, or a
-      :class:`~cavity_env.scene.Scene`.
+    * ``scenario``: a shipped scene's name (default ``"sphere"``; ``cavity-env scenes`` lists them), a
+      path to a TOML file, or a :class:`~cavity_env.scene.Scene`. An experiment scene (``kind =
+      "experiment"``) is refused with an error that says so.
     * ``render_mode``: ``"rgb_array"`` (headless) or ``"human"`` (where a display exists).
     * ``render_width``, ``render_height``: frame size in pixels.
-    * ``**overrides``: dotted scene keys, e.g. ``**{"material.ks": 80.0}``, validated like the file.
+    * ``overrides``: dotted scene keys, e.g. ``overrides={"material.ks": 80.0}``, validated like the
+      file; dotted keywords (``**{"material.ks": 80.0}``) are a shorthand. Any other keyword raises
+      ``TypeError``.
+
+    ## Reset Options
+    ``reset(options={"sites": [v0, ...], "material_scale": s})``: probe site vertices for the episode
+    (one per probe, from ``task.candidates``) and a factor on every stiffness of the material for the
+    episode (0.001-1000). Unknown keys raise ``ValueError``; a refused reset changes nothing.
 
     ## Info
     ``reward_<term>``, ``is_success``, ``goal_error_m`` (RMS marker error, m), ``shape_error`` (RMS
@@ -103,7 +115,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 320,
-        **overrides: Any,
+        overrides: Mapping[str, Any] | None = None,
+        **dotted: Any,
     ) -> None:
         if render_mode is not None and render_mode not in ("human", "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not one of {['human', 'rgb_array']}")
@@ -112,7 +125,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
                 "render_mode='human' needs a display (none found: DISPLAY and WAYLAND_DISPLAY are unset);"
                 " use render_mode='rgb_array' on a headless machine"
             )
-        self.task = load_task(scenario, overrides)
+        self.task = load_task(scenario, T.split_overrides(type(self).__name__, overrides, dotted))
+        self._tasks = {1.0: self.task}
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
         self.observation_space = T.observation_space(self.task)
@@ -120,6 +134,9 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.task.scene.simulation.control_dt_s)}
         self._batch = core.new_batch(self.task, 1)
         self._renderer: Any = None
+        self._steps = 0
+        self._ended: str | None = "not reset yet"
+        """Why stepping must wait for a reset: ``None`` while an episode runs."""
 
     @property
     def batch(self) -> core.Batch:
@@ -134,24 +151,68 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
             "desired_goal": b.desired[0].copy(),
         }
 
+    def _task_for(self, scale: float | None) -> T.Task:
+        """The task at ``material_scale`` (built once per scale; the scene's own at 1 or None)."""
+        key = 1.0 if scale is None else scale
+        if key not in self._tasks:
+            self._tasks[key] = T.scaled_task(self._tasks[1.0], key)
+        return self._tasks[key]
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[ObsDict, dict]:
-        """Start an episode: new probe sites and goal from ``self.np_random``; returns (obs, info)."""
+        """Start an episode: new probe sites and goal from ``self.np_random``; returns (obs, info).
+
+        ``options``: ``{"sites": [v0, v1, ...]}`` (probe site vertices for this episode, one per probe,
+        from ``task.candidates``) and ``{"material_scale": s}`` (every stiffness of the material times
+        ``s``, 0.001-1000, for this episode; the next reset without it returns to the scene's). Unknown
+        keys raise ``ValueError``. A refused reset changes nothing.
+        """
+        chosen = T.reset_options(self.task, options)
+        task = self._task_for(chosen.material_scale)
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+        ):
+            raise ValueError(f"seed: {seed!r} must be a non-negative int or None")
+        rng_state = None if seed is not None else self.np_random.bit_generator.state
+        previous = (self._np_random, self._np_random_seed)
         super().reset(seed=seed)
-        info = core.reset(self.task, self._batch, [0], [self.np_random])
+        try:
+            info = core.reset(task, self._batch, [0], [self.np_random], chosen.sites)
+        except BaseException:
+            self._np_random, self._np_random_seed = previous  # a refused reset leaves no trace
+            if rng_state is not None:
+                self.np_random.bit_generator.state = rng_state
+            raise
+        if task is not self.task:
+            self.task = task
+            self._renderer = None
+        self._steps = 0
+        self._ended = None
         if self.render_mode == "human":
             self.render()
         return self._obs(), {key: value[0].item() for key, value in info.items()}
 
     def step(self, action: np.ndarray) -> tuple[ObsDict, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Apply probe forces for one control period; returns (obs, reward, terminated, truncated, info)."""
+        """Apply probe forces for one control period; returns (obs, reward, terminated, truncated, info).
+
+        Stepping before the first reset, or after the episode terminated, raises
+        ``gymnasium.error.ResetNeeded`` and changes nothing.
+        """
+        if self._ended is not None:
+            raise ResetNeeded(f"{type(self).__name__}.step(): {self._ended}; call reset() first")
         clipped, flag = self.task.check_action(action)
         out = core.step_batch(self.task, self._batch, clipped, flag)
         info = {key: out[key][0].item() for key in core.INFO_KEYS}
+        self._steps += 1
+        terminated = bool(out["terminated"][0])
+        if terminated:
+            self._ended = "the episode terminated" + (
+                " (the simulation diverged)" if info["unstable"] else ""
+            )
         if self.render_mode == "human":
             self.render()
-        return self._obs(), float(out["reward"][0]), bool(out["terminated"][0]), False, info
+        return self._obs(), float(out["reward"][0]), terminated, False, info
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Reward of goal vectors (..., 3 M) with ``info`` (a dict or array of dicts); vectorised for HER."""

@@ -34,6 +34,7 @@ from cavity_env.physics import Simulator
 from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import Model
 from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
+from cavity_env.scene.errors import SceneError
 from cavity_env.scene.spec import RewardSpec
 
 OBS_LIMIT = 1.0e6
@@ -115,6 +116,13 @@ class Task:
     def from_built(cls, built: BuiltScene) -> Task:
         """Derive the task constants of a built scene (refusing sizes the schema cannot check)."""
         scene, model = built.scene, built.model
+        if scene.kind != "reach":
+            raise SceneError(
+                f"{scene.source}: scene {scene.name!r} is an experiment (kind = {scene.kind!r}), not an RL"
+                f" task: run it with `cavity-env press-release --scenario {scene.name}`; RL scenes have"
+                " kind = 'reach' (`cavity-env scenes` lists them)",
+                ("kind",),
+            )
         geometry = model
         if model.dtype != "float64":
             wide = replace(scene, simulation=replace(scene.simulation, dtype="float64"))
@@ -197,12 +205,19 @@ class Task:
         return self.scene.simulation.control_dt_s / self.length_scale_m
 
     # -- episodes -------------------------------------------------------------------------------
-    def sample_episodes(self, rngs: Sequence[np.random.Generator]) -> Episodes:
+    def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
         """Probe sites, then an admissible goal action, per env (``rngs[i]`` for env i, in that order);
-        then every goal settles in one batched simulation of the scene's own physics."""
+        then every goal settles in one batched simulation of the scene's own physics.
+
+        ``sites`` (K,) or (E, K): given probe sites (checked by :func:`reset_options`); then only the
+        goal actions are drawn.
+        """
         scene = self.scene
         rest = self.geometry.rest_positions
-        sites = np.stack([probes.sample_sites(r, self.candidates, rest, scene.probes) for r in rngs])
+        if sites is None:
+            sites = np.stack([probes.sample_sites(r, self.candidates, rest, scene.probes) for r in rngs])
+        else:
+            sites = np.broadcast_to(np.asarray(sites, dtype=np.int64), (len(rngs), self.n_probes)).copy()
         goal_action = np.stack(
             [goals.sample_goal_action(r, scene.goal, scene.probes, self.components) for r in rngs]
         )
@@ -350,10 +365,28 @@ class Task:
         effort and no divergence, so the relabelled reward is then its goal terms only; pass
         ``copy_info_dict=True`` for the exact step reward.
         """
-        err = self.goal_error_m(achieved, desired)
+        a = self._goal_array("achieved_goal", achieved)
+        d = self._goal_array("desired_goal", desired)
+        if a.shape != d.shape:
+            raise ValueError(f"desired_goal: shape {d.shape} differs from achieved_goal's {a.shape}")
+        err = self.goal_error_m(a, d)
         effort_value = _info_field(info, "action_effort", err.shape, np.float64, 0.0)
         unstable = _info_field(info, "unstable", err.shape, bool, False)
+        if not np.all(np.isfinite(effort_value)) or np.any(effort_value < 0.0):
+            raise ValueError("info['action_effort'] must be finite and >= 0 (the step's unweighted effort)")
         return total_reward(self.reward_terms(err, effort_value, unstable, self.is_success(err, unstable)))
+
+    def _goal_array(self, name: str, value: Any) -> FloatArray:
+        """A goal vector (..., 3 M) as float64, checked: numeric, the right last axis, finite."""
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{name}: not an array of numbers ({err})") from None
+        if arr.ndim == 0 or arr.shape[-1] != self.goal_dim:
+            raise ValueError(f"{name}: shape {arr.shape}: its last axis must be 3 M = {self.goal_dim}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name}: must be finite (it holds NaN or inf)")
+        return arr
 
 
 def load_task(scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None) -> Task:
@@ -408,13 +441,113 @@ def _info_field(info: Any, key: str, shape: tuple[int, ...], dtype: Any, missing
     """``info[key]`` from one info dict, a dict of arrays, or a sequence/array of info dicts.
 
     A dict without ``key`` gives ``missing``: SB3's HER passes empty dicts unless
-    ``copy_info_dict=True`` (see :func:`compute_reward`).
+    ``copy_info_dict=True`` (see :meth:`Task.compute_reward`). A malformed info is a clear error.
     """
-    if isinstance(info, Mapping):
-        value = np.asarray(info.get(key, missing), dtype=dtype)
-    elif isinstance(info, np.ndarray | Sequence):
-        flat = np.asarray(info, dtype=object).reshape(-1)
-        value = np.asarray([i.get(key, missing) for i in flat], dtype=dtype).reshape(np.shape(info))
-    else:
-        raise TypeError(f"info must be a dict or a sequence of dicts, got {type(info).__name__}")
-    return np.broadcast_to(value, shape)
+    try:
+        if isinstance(info, Mapping):
+            value = np.asarray(info.get(key, missing), dtype=dtype)
+        elif isinstance(info, np.ndarray | Sequence) and not isinstance(info, str | bytes):
+            flat = np.asarray(info, dtype=object).reshape(-1)
+            if not all(isinstance(i, Mapping) for i in flat):
+                raise TypeError("info: a sequence of infos must hold dicts")
+            value = np.asarray([i.get(key, missing) for i in flat], dtype=dtype).reshape(np.shape(info))
+        else:
+            raise TypeError(f"info must be a dict or a sequence of dicts, got {type(info).__name__}")
+    except ValueError as err:
+        raise ValueError(f"info[{key!r}]: not a {np.dtype(dtype).name} value ({err})") from None
+    try:
+        return np.broadcast_to(value, shape)
+    except ValueError:
+        raise ValueError(f"info[{key!r}]: shape {value.shape} does not match the goals' {shape}") from None
+
+
+def split_overrides(
+    owner: str, overrides: Mapping[str, Any] | None, extra: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Scene overrides from ``overrides=`` plus the dotted keywords in ``extra`` (a shorthand).
+
+    Any other keyword is a ``TypeError``, as Python gives for an unknown argument: callers that probe
+    optional keywords (TorchRL's ``GymEnv`` tries ``frameskip``) rely on that.
+    """
+    unknown = sorted(key for key in extra if "." not in key)
+    if unknown:
+        raise TypeError(
+            f"{owner}() got an unexpected keyword argument {unknown[0]!r}; scene overrides go in"
+            " overrides={...} with dotted keys such as 'material.ks' (or as dotted keywords)"
+        )
+    if overrides is not None and not isinstance(overrides, Mapping):
+        raise TypeError(
+            f"{owner}(): overrides must be a mapping of dotted scene keys, got {type(overrides).__name__}"
+        )
+    both = set(overrides or {}) & set(extra)
+    if both:
+        raise TypeError(f"{owner}(): {sorted(both)[0]!r} given both in overrides= and as a keyword")
+    return {**(overrides or {}), **extra}
+
+
+RESET_OPTIONS = ("sites", "material_scale")
+"""What ``reset(options=...)`` takes (the vector env also takes ``reset_mask``)."""
+
+
+@dataclass(frozen=True)
+class ResetOptions:
+    """Per-reset choices, checked (see :func:`reset_options`)."""
+
+    sites: IntArray | None = None
+    """Probe site vertices for the new episodes, (K,) for every env or (E, K) one row per env reset."""
+    material_scale: float | None = None
+    """Factor on every stiffness of the material (ks, ks_shape, bulk modulus) for the new episodes."""
+
+
+def reset_options(
+    task: Task, options: Mapping[str, Any] | None, allowed_extra: Sequence[str] = ()
+) -> ResetOptions:
+    """Check a ``reset(options=...)`` mapping: unknown keys, site indices and the scale, with clear errors."""
+    if options is None:
+        return ResetOptions()
+    if not isinstance(options, Mapping):
+        raise TypeError(f"reset options must be a dict, got {type(options).__name__}")
+    unknown = sorted(set(options) - set(RESET_OPTIONS) - set(allowed_extra))
+    if unknown:
+        raise ValueError(
+            f"reset options: unknown key(s) {', '.join(map(repr, unknown))}; allowed:"
+            f" {', '.join(map(repr, (*RESET_OPTIONS, *allowed_extra)))}"
+        )
+    sites = None
+    if options.get("sites") is not None:
+        raw = np.asarray(options["sites"])
+        k = task.n_probes
+        if raw.dtype.kind not in "iu" or raw.ndim not in (1, 2) or raw.shape[-1] != k:
+            raise ValueError(
+                f"reset options: sites must be {k} vertex indices (or rows of them), got {raw!r}"
+            )
+        bad = sorted(set(raw.reshape(-1).tolist()) - set(task.candidates.tolist()))
+        if bad:
+            raise ValueError(
+                f"reset options: sites {bad} are not probe candidates of this scene (its [probes] region"
+                f" allows {task.candidates.size} vertices; Task.candidates lists them)"
+            )
+        rows = raw.reshape(-1, k)
+        if any(len(set(row.tolist())) != k for row in rows):
+            raise ValueError(f"reset options: sites {raw.tolist()} must be {k} distinct vertices per env")
+        sites = raw.astype(np.int64)
+    scale = options.get("material_scale")
+    if scale is not None:
+        if isinstance(scale, bool) or not isinstance(scale, int | float | np.integer | np.floating):
+            raise ValueError(f"reset options: material_scale = {scale!r} must be a number")
+        if not 1e-3 <= float(scale) <= 1e3:
+            raise ValueError(f"reset options: material_scale = {scale!r}: out of range; allowed 0.001..1000")
+        scale = float(scale)
+    return ResetOptions(sites=sites, material_scale=scale)
+
+
+def scaled_task(task: Task, scale: float) -> Task:
+    """The task on the same scene with every stiffness times ``scale`` (refused past the stable step)."""
+    base = task.scene.material
+    material = replace(
+        base, ks=base.ks * scale, ks_shape=base.ks_shape * scale, bulk_modulus_pa=base.bulk_modulus_pa * scale
+    )
+    try:
+        return Task.from_built(build_scene(replace(task.scene, material=material)))
+    except SceneError as err:
+        raise ValueError(f"reset options: material_scale = {scale:g}: {err}") from err

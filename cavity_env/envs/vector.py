@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from cavity_env.envs import core
 from cavity_env.envs import task as T
 from cavity_env.envs.task import load_task
+from cavity_env.physics import State
 from cavity_env.scene import DEFAULT_SCENARIO, Scene
 
 VectorObs = dict[str, NDArray[np.float32]]
@@ -113,13 +114,24 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
     Per env, the rest shape at zero velocity with new probe sites and a new goal from its own stream.
 
     ## Episode End
-    Per env: terminated on divergence (``infos["unstable"]``; only that env's episode ends) or on
-    held success (``[episode] hold_steps``); truncated after ``max_episode_steps`` steps (TimeLimit
-    semantics). Autoreset is ``AutoresetMode.SAME_STEP``: an env that ends is reset in the same
-    ``step``; the returned observation is the new episode's, the ended episode's observation is in
-    ``infos["final_obs"]`` (object array of per-env dicts) and its info in ``infos["final_info"]``,
-    each with its ``_final_obs`` / ``_final_info`` mask. The reset envs' top-level info holds their
-    reset info, exactly as Gymnasium's ``SyncVectorEnv`` in that mode gives.
+    Per env: terminated on divergence (``infos["unstable"]``, also when an implicit or adaptive
+    integrator gives up; only that env's episode ends) or on held success (``[episode] hold_steps``);
+    truncated after ``max_episode_steps`` steps (TimeLimit semantics). What follows an end is the
+    ``autoreset_mode`` (Gymnasium's three, as ``SyncVectorEnv`` implements them):
+
+    * ``NEXT_STEP`` (default, as Gymnasium's own vector envs): the step that ends an episode returns
+      its last observation; the next ``step`` resets that env (its action is ignored) and returns the
+      new episode's first observation with reward 0, ``terminated = truncated = False`` and the reset
+      info.
+    * ``SAME_STEP``: an env that ends is reset in the same ``step``; the returned observation is the
+      new episode's, the ended episode's observation is in ``infos["final_obs"]`` (object array of
+      per-env dicts) and its info in ``infos["final_info"]``, each with its ``_final_obs`` /
+      ``_final_info`` mask; the reset envs' top-level info holds their reset info.
+    * ``DISABLED``: ended envs wait for ``reset(options={"reset_mask": mask})``; stepping them first
+      raises ``gymnasium.error.ResetNeeded``.
+
+    A step is atomic: if it raises (a bad action, an autoreset whose goal cannot be settled), no env,
+    counter or random stream has changed.
 
     ## Arguments
     * ``num_envs``: number of envs B (``make_vec`` passes it).
@@ -127,9 +139,19 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
     * ``max_episode_steps``: time limit in steps; ``None`` takes the scene's ``[episode] max_steps``.
       A value is an outer limit as with ``gym.make`` (the single env's scene limit still applies), so
       the effective limit is the smaller; raise ``episode.max_steps`` for longer episodes.
+    * ``autoreset_mode``: an ``AutoresetMode`` or its value (``"NextStep"``, ``"SameStep"``,
+      ``"Disabled"``); default ``NEXT_STEP``.
     * ``render_mode``: ``"rgb_array"`` or ``None``; ``render_width``, ``render_height``: frame size.
-    * ``render_envs``: which envs :meth:`render` draws: ``"first"`` (default), ``"all"`` or indices.
-    * ``**overrides``: dotted scene keys, e.g. ``**{"material.ks": 80.0}``, validated like the file.
+    * ``render_envs``: which envs :meth:`render` draws: ``"all"`` (default: one frame per env, as
+      Gymnasium's vector wrappers expect), ``"first"`` or indices.
+    * ``overrides``: dotted scene keys, e.g. ``overrides={"material.ks": 80.0}``, validated like the
+      file; dotted keywords are a shorthand; any other keyword raises ``TypeError``.
+
+    ## Reset Options
+    ``reset_mask`` (a (B,) bool array: reset those envs only), ``sites`` (probe site vertices, (K,) for
+    every env reset or one row per env) and ``material_scale`` (every stiffness times ``s``, 0.001-1000;
+    it changes the shared model, so only a reset of all envs may change it). Unknown keys raise
+    ``ValueError``.
 
     ## Info
     Gymnasium's vector format: a dict of ``(num_envs,)`` arrays with ``_key`` masks, keys as the
@@ -143,7 +165,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
     metadata: dict[str, Any] = {  # noqa: RUF012 (Gymnasium declares it so)
         "render_modes": ["rgb_array"],
         "render_fps": 25,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
@@ -151,11 +173,13 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         num_envs: int = 1,
         scenario: str | os.PathLike[str] | Scene = DEFAULT_SCENARIO,
         max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 320,
-        render_envs: str | Sequence[int] = "first",
-        **overrides: Any,
+        render_envs: str | Sequence[int] = "all",
+        overrides: Mapping[str, Any] | None = None,
+        **dotted: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs: {num_envs!r} must be an int >= 1")
@@ -164,11 +188,21 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
                 f"render_mode {render_mode!r}: the vector env renders 'rgb_array' only (or None); a window"
                 " is the single env's 'human' mode"
             )
-        self.task = load_task(scenario, overrides)
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int | np.integer)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps: {max_episode_steps!r} must be an int >= 1 or None")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            allowed = [m.value for m in AutoresetMode]
+            raise ValueError(f"autoreset_mode: {autoreset_mode!r} is not one of {allowed}") from None
+        self.task = load_task(scenario, T.split_overrides(type(self).__name__, overrides, dotted))
+        self._tasks = {1.0: self.task}
         self.num_envs = int(num_envs)
         scene_limit = self.task.scene.episode.max_steps
-        if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps: {max_episode_steps!r} must be an int >= 1 or None")
         self.max_episode_steps = (
             scene_limit if max_episode_steps is None else min(int(max_episode_steps), scene_limit)
         )
@@ -180,12 +214,15 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         fps = round(1.0 / self.task.scene.simulation.control_dt_s)
-        self.metadata = {**self.metadata, "render_fps": fps}
+        self.metadata = {**self.metadata, "render_fps": fps, "autoreset_mode": self.autoreset_mode}
         self._batch = core.new_batch(self.task, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._seeds: list[int | None] = [None] * self.num_envs
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
+        """Envs that must be reset before they step: never reset, or ended in DISABLED mode."""
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        """NEXT_STEP: envs that ended on the last step and reset on this one."""
         self._renderer: Any = None
         self._empty_reset_info = core.reset(self.task, self._batch, [], [])
 
@@ -243,25 +280,73 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         }
 
     def _seed_list(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        """Per-env seeds from ``seed`` (checked whole before anything is reseeded)."""
+
+        def valid(value: Any) -> bool:
+            return value is None or bool(
+                not isinstance(value, bool) and isinstance(value, int | np.integer) and value >= 0
+            )
+
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, int | np.integer):
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            if seed < 0:
+                raise ValueError(f"seed: {seed!r} must be a non-negative int, a list of them, or None")
             return [int(seed) + b for b in range(self.num_envs)]
+        if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
+            raise ValueError(f"seed: {seed!r} must be a non-negative int, a list of them, or None")
         seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed: a list of {len(seeds)} seeds for num_envs = {self.num_envs}")
-        return seeds
+        bad = [(b, s) for b, s in enumerate(seeds) if not valid(s)]
+        if bad:
+            raise ValueError(f"seed[{bad[0][0]}] = {bad[0][1]!r}: must be a non-negative int or None")
+        return [None if s is None else int(s) for s in seeds]
 
-    def _reset_envs(self, envs: NDArray[np.int64], seeds: Sequence[int | None]) -> dict[str, NDArray[Any]]:
+    def _snapshot(self) -> tuple[Any, ...]:
+        """Everything a step or reset may change, to restore if it raises (steps are atomic)."""
+        b = self._batch
+        arrays = {f.name: getattr(b, f.name) for f in fields(b) if f.name != "physics"}
+        return (
+            self.task,
+            State(x=b.physics.x.copy(), v=b.physics.v.copy()),
+            {k: a.copy() for k, a in arrays.items()},
+            self._elapsed.copy(),
+            self._needs_reset.copy(),
+            self._autoreset.copy(),
+            list(self._rngs),
+            list(self._seeds),
+            [None if r is None else r.bit_generator.state for r in self._rngs],
+            self._np_random,
+            self._np_random_seed,
+        )
+
+    def _restore(self, saved: tuple[Any, ...]) -> None:
+        (task, physics, arrays, elapsed, needs, auto, rngs, seeds, states, np_random, np_seed) = saved
+        self.task = task
+        self._batch.physics = physics
+        for key, value in arrays.items():
+            setattr(self._batch, key, value)
+        self._elapsed, self._needs_reset, self._autoreset = elapsed, needs, auto
+        self._rngs, self._seeds = rngs, seeds
+        for rng, state in zip(rngs, states, strict=True):
+            if rng is not None:
+                rng.bit_generator.state = state
+        self._np_random, self._np_random_seed = np_random, np_seed
+
+    def _reset_envs(
+        self, envs: NDArray[np.int64], seeds: Sequence[int | None], sites: NDArray[np.int64] | None = None
+    ) -> dict[str, NDArray[Any]]:
         """Reseed (where a seed is given) and reset ``envs``; returns the core reset info arrays."""
         for b, s in zip(envs.tolist(), seeds, strict=True):
             if s is not None:
                 # Exactly gymnasium.Env.reset(seed=s): a fresh generator from seeding.np_random.
                 self._rngs[b], self._seeds[b] = seeding.np_random(s)
         rows = envs.tolist()
-        info = core.reset(self.task, self._batch, rows, [self._rng(b) for b in rows])
+        info = core.reset(self.task, self._batch, rows, [self._rng(b) for b in rows], sites)
         self._elapsed[envs] = 0
         self._needs_reset[envs] = False
+        self._autoreset[envs] = False
         return info
 
     def reset(
@@ -270,12 +355,11 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         """Reset every env (or those in ``options["reset_mask"]``); env ``b`` is seeded ``seed + b``.
 
         ``seed``: ``None`` (keep each env's stream), an int ``s`` (env ``b`` gets ``s + b``) or a list
-        of per-env seeds/``None``. ``options["reset_mask"]``: a (B,) bool array of envs to reset, as
-        Gymnasium's ``SyncVectorEnv`` takes it; other options are ignored, as by the single env.
+        of per-env seeds/``None``. ``options``: ``reset_mask``, ``sites``, ``material_scale`` (see the
+        class docstring). A refused reset changes nothing.
         """
         seeds = self._seed_list(seed)
-        if isinstance(seed, int | np.integer):
-            super().reset(seed=int(seed))  # the VectorEnv's own np_random, as Gymnasium seeds it
+        chosen = T.reset_options(self.task, options, allowed_extra=("reset_mask",))
         mask = np.ones(self.num_envs, dtype=bool)
         if options is not None and "reset_mask" in options:
             mask = options["reset_mask"]
@@ -287,14 +371,33 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one env")
         envs = np.flatnonzero(mask).astype(np.int64)
-        info = self._reset_envs(envs, [seeds[b] for b in envs.tolist()])
+        sites = chosen.sites
+        if sites is not None and sites.ndim == 2 and sites.shape[0] != envs.size:
+            raise ValueError(f"reset options: sites has {sites.shape[0]} rows for {envs.size} envs reset")
+        scale = 1.0 if chosen.material_scale is None else chosen.material_scale
+        if scale not in self._tasks and not mask.all():
+            raise ValueError(
+                "reset options: material_scale changes the model every env shares; reset all envs"
+            )
+        saved = self._snapshot()
+        try:
+            if isinstance(seed, int | np.integer):
+                super().reset(seed=int(seed))  # the VectorEnv's own np_random, as Gymnasium seeds it
+            if mask.all():
+                if scale not in self._tasks:
+                    self._tasks[scale] = T.scaled_task(self._tasks[1.0], scale)
+                if self._tasks[scale] is not self.task:
+                    self.task, self._renderer = self._tasks[scale], None
+            info = self._reset_envs(envs, [seeds[b] for b in envs.tolist()], sites)
+        except BaseException:
+            self._restore(saved)
+            raise
         return self._obs(), _vector_info(self.num_envs, info, envs, {})
 
-    def step_arrays(self, actions: Any) -> StepArrays:
-        """Step every env and autoreset the ones that ended; the results as plain arrays (no info masks)."""
-        if self._needs_reset.any():
-            envs = np.flatnonzero(self._needs_reset).tolist()
-            raise error.ResetNeeded(f"envs {envs} have not been reset; call reset() before step()")
+    def _step_core(
+        self, actions: Any
+    ) -> tuple[dict[str, NDArray[Any]], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Check actions, step every env once, count the steps: ``(info arrays, terminated, truncated)``."""
         task, batch = self.task, self._batch
         clipped, flag = task.check_action(actions, batch=self.num_envs)
         out = core.step_batch(task, batch, clipped, flag)
@@ -302,21 +405,77 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         # TimeLimit semantics: truncated once the limit is reached, whether or not also terminated.
         truncated = self._elapsed >= self.max_episode_steps
         terminated = out.pop("terminated")
-        reward = out.pop("reward")
-        final_obs = self._obs()
-        done = np.flatnonzero(terminated | truncated).astype(np.int64)
-        if done.size:
-            reset_info = self._reset_envs(done, [None] * done.size)
-            obs = self._obs()
-        else:
-            reset_info = {key: value[:0] for key, value in self._empty_reset_info.items()}
-            obs = final_obs
+        return out, terminated, truncated
+
+    def step_arrays(self, actions: Any) -> StepArrays:
+        """SAME_STEP mode: step every env and reset the ones that ended; plain arrays (no info masks).
+
+        The allocation-light path the SB3 adapter takes (SB3's VecEnv is same-step by contract).
+        """
+        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise RuntimeError(f"step_arrays() is the SAME_STEP path; this env is {self.autoreset_mode}")
+        self._check_reset()
+        saved = self._snapshot()
+        try:
+            out, terminated, truncated = self._step_core(actions)
+            reward = out.pop("reward")
+            final_obs = self._obs()
+            done = np.flatnonzero(terminated | truncated).astype(np.int64)
+            if done.size:
+                reset_info = self._reset_envs(done, [None] * done.size)
+                obs = self._obs()
+            else:
+                reset_info = {key: value[:0] for key, value in self._empty_reset_info.items()}
+                obs = final_obs
+        except BaseException:
+            self._restore(saved)
+            raise
         return StepArrays(obs, reward, terminated, truncated, out, final_obs, reset_info)
+
+    def _check_reset(self) -> None:
+        if self._needs_reset.any():
+            envs = np.flatnonzero(self._needs_reset).tolist()
+            raise error.ResetNeeded(
+                f"envs {envs} have not been reset since they "
+                + ("were created" if not self._elapsed[envs].any() else "ended")
+                + "; call reset() (with options={'reset_mask': ...} for some) before step()"
+            )
 
     def step(
         self, actions: Any
     ) -> tuple[VectorObs, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
-        """Apply one action per env for one control period; ended envs reset in the same step."""
+        """Apply one action per env for one control period; what follows an end is ``autoreset_mode``."""
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same(actions)
+        self._check_reset()
+        saved = self._snapshot()
+        try:
+            resetting = self._autoreset.copy()
+            out, terminated, truncated = self._step_core(actions)
+            reward = out.pop("reward")
+            stepped = np.flatnonzero(~resetting).astype(np.int64)
+            infos = _vector_info(self.num_envs, {k: v[stepped] for k, v in out.items()}, stepped, {})
+            if resetting.any():
+                # NEXT_STEP: these envs ended last step; this step resets them instead (their physics
+                # step above is discarded by the reset), with reward 0 and no end flags.
+                envs = np.flatnonzero(resetting).astype(np.int64)
+                reset_info = self._reset_envs(envs, [None] * envs.size)
+                reward[envs], terminated[envs], truncated[envs] = 0.0, False, False
+                _vector_info(self.num_envs, reset_info, envs, infos)
+            ended = terminated | truncated
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._autoreset = ended
+            else:
+                self._needs_reset |= ended
+        except BaseException:
+            self._restore(saved)
+            raise
+        return self._obs(), reward, terminated, truncated, infos
+
+    def _step_same(
+        self, actions: Any
+    ) -> tuple[VectorObs, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        """SAME_STEP: :meth:`step_arrays` in Gymnasium's info format."""
         r = self.step_arrays(actions)
         done = np.flatnonzero(r.done).astype(np.int64)
         if done.size == 0:

@@ -16,7 +16,7 @@ from cavity_env.physics.diagnostics import (
 from cavity_env.physics.forces import acceleration, total_force
 from cavity_env.physics.guard import GuardLimits, unstable_mask
 from cavity_env.physics.inspection import Inspection, inspect_state
-from cavity_env.physics.integrators import INTEGRATORS, Dynamics, make_integrator
+from cavity_env.physics.integrators import INTEGRATORS, Dynamics, IntegrationError, make_integrator
 from cavity_env.physics.model import Model, State, Terms
 from cavity_env.physics.simulator import Control, Simulator, model_dynamics, step
 from cavity_env.physics.stable_step import stable_dt, top_mode
@@ -27,6 +27,7 @@ __all__ = [
     "Dynamics",
     "GuardLimits",
     "Inspection",
+    "IntegrationError",
     "Model",
     "Simulator",
     "State",

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.integrators import Dynamics, IntegratorInfo, register
+from cavity_env.physics.integrators import Dynamics, IntegrationError, IntegratorInfo, register
 
 __all__ = ["AdaptiveRK", "AdaptiveStats", "StepLimitError"]
 
@@ -44,7 +44,7 @@ _A = (
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
 
-class StepLimitError(RuntimeError):
+class StepLimitError(IntegrationError):
     """The adaptive integrator needed more than ``max_steps`` internal steps for one call."""
 
 

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.integrators import Dynamics, IntegratorInfo, register
+from cavity_env.physics.integrators import Dynamics, IntegrationError, IntegratorInfo, register
 from cavity_env.physics.jacobians import Jacobians
 
 __all__ = ["ImplicitEuler", "ImplicitStats", "SolverError"]
@@ -45,7 +45,7 @@ __all__ = ["ImplicitEuler", "ImplicitStats", "SolverError"]
 SOLVERS = ("auto", "cg", "direct", "gmres")
 
 
-class SolverError(RuntimeError):
+class SolverError(IntegrationError):
     """The linear solve of an implicit step failed or did not converge."""
 
 

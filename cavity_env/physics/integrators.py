@@ -15,6 +15,12 @@ from typing import Any, Protocol
 
 from cavity_env.arrays import FloatArray
 
+
+class IntegrationError(RuntimeError):
+    """An integrator gave up on a step (a solver that failed, a step limit reached): for the caller,
+    that environment diverged. Raised for the whole batch of the call; the caller isolates it."""
+
+
 AccelFn = Callable[[FloatArray, FloatArray], FloatArray]
 """``a(x, v)``: accelerations (B, N, 3) from positions and velocities (B, N, 3)."""
 

@@ -220,6 +220,8 @@ def check_step_counts(scene: Scene) -> None:
 
 def check_scene(scene: Scene) -> None:
     """Cross-field checks that a single key's range cannot express."""
+    if scene.kind == "experiment" and scene.press is None:
+        raise SceneError(f"{scene.source}: top level: kind = 'experiment' needs a [press] table", ("kind",))
     src = scene.source
     probes = scene.probes
     if probes.placement == "fixed" and len(probes.directions) != probes.count:

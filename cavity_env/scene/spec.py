@@ -264,6 +264,11 @@ class Scene:
         pattern=NAME_PATTERN,
     )
     description: str = spec("", doc="What the scene models.")
+    kind: Literal["reach", "experiment"] = spec(
+        "reach",
+        doc="What the scene is for: reach = an RL task (`CavityReach-v0`); experiment = the press-release"
+        " experiment (`cavity-env press-release`; needs `[press]`), which no env accepts.",
+    )
     mesh: MeshSpec = field(default_factory=MeshSpec)
     material: MaterialSpec = field(default_factory=MaterialSpec)
     terms: Terms = field(default_factory=Terms)

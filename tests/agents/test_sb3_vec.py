@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import FlattenObservation
 from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
@@ -16,6 +17,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 import cavity_env  # noqa: F401  (registers the ids)
 from agents.sb3_vec import CavityReachSB3VecEnv, make_sb3_vec_env
 from cavity_env.envs.vector import CavityReachVectorEnv
+
+SAME = AutoresetMode.SAME_STEP
+"""The adapter's mode (SB3's VecEnv is same-step)."""
 
 KWARGS = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "episode.max_steps": 4}
 """Four-step episodes in which a full push (1 MN) diverges: terminations and truncations both occur."""
@@ -45,7 +49,7 @@ def test_adapter_equals_dummy_vec_env_of_single_envs(flatten: bool) -> None:
         return FlattenObservation(env) if flatten else env
 
     dummy = DummyVecEnv([single for _ in range(n)])
-    ours = CavityReachSB3VecEnv(CavityReachVectorEnv(n, **KWARGS), flatten=flatten)
+    ours = CavityReachSB3VecEnv(CavityReachVectorEnv(n, autoreset_mode=SAME, **KWARGS), flatten=flatten)
     assert ours.observation_space == dummy.observation_space and ours.action_space == dummy.action_space
     assert ours.seed(5) == dummy.seed(5) == [5, 6, 7]
     assert _same(dict(enumerate([ours.reset()])), dict(enumerate([dummy.reset()])))
@@ -107,7 +111,7 @@ def test_ppo_trains_on_dict_and_flat_observations() -> None:
 def test_vec_normalize_and_vec_monitor_on_top() -> None:
     """VecNormalize over VecMonitor over the adapter: normalised finite obs, episode stats, PPO learns."""
     torch.set_num_threads(1)
-    base = CavityReachSB3VecEnv(CavityReachVectorEnv(4, **{"episode.max_steps": 5}))
+    base = CavityReachSB3VecEnv(CavityReachVectorEnv(4, autoreset_mode=SAME, **{"episode.max_steps": 5}))
     env = VecNormalize(VecMonitor(base), norm_obs=True, norm_reward=True)
     env.seed(0)
     env.reset()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 
 from cavity_env.envs import REWARD_TERMS
 
@@ -35,9 +36,11 @@ def test_unstable_step_terminates_with_finite_observation(overrides: dict) -> No
     assert np.isfinite(reward) and reward >= -env.task.scene.reward.unstable_penalty - 10.0  # bounded
     assert np.isfinite(info["shape_error"]) and np.isfinite(info["volume_ratio"])
     assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == reward
-    # stepping on anyway keeps returning finite observations; a reset starts a clean episode
-    obs, _, terminated, _, info = env.step(np.ones(2, dtype=np.float32))
-    assert terminated and info["unstable"] and np.isfinite(obs["observation"]).all()
+    # stepping on without a reset is an error that says so, and changes nothing; a reset starts anew
+    before = env.unwrapped.batch.physics.x.copy()
+    with pytest.raises(ResetNeeded, match=r"terminated .*diverged"):
+        env.step(np.ones(2, dtype=np.float32))
+    assert np.array_equal(env.unwrapped.batch.physics.x, before)
     env.reset(seed=1)
     obs, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
     assert not terminated and not info["unstable"] and np.isfinite(obs["observation"]).all()

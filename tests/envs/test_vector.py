@@ -27,7 +27,8 @@ HUGE_FORCE = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0]
 
 
 def make_native(num_envs: int, **kwargs: Any) -> CavityReachVectorEnv:
-    """The native vector env through make_vec's vector entry point."""
+    """The native vector env through make_vec's vector entry point (SAME_STEP unless told otherwise)."""
+    kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
     env = gym.make_vec("CavityReach-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     assert isinstance(env, CavityReachVectorEnv)
     return env
@@ -108,6 +109,56 @@ def test_native_equals_sync_vector_env_same_step_including_infos() -> None:
         assert_same(out, sync.step(a))
         ended.append(out[2] | out[3])
     assert np.array(ended).sum(axis=0).tolist() == [2, 3, 2]
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED])
+def test_native_equals_sync_vector_env_in_next_step_and_disabled_modes(mode: AutoresetMode) -> None:
+    """NEXT_STEP (the default) and DISABLED (with reset_mask resets) equal Gymnasium's SyncVectorEnv,
+    info masks included, with an env that diverges and episodes that end at different steps."""
+    n = 3
+    kwargs = {**HUGE_FORCE, **SHORT}
+    vec = make_native(n, autoreset_mode=mode, **kwargs)
+    assert vec.autoreset_mode is mode and vec.metadata["autoreset_mode"] is mode
+    sync = gym.make_vec(
+        "CavityReach-v0",
+        num_envs=n,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        **kwargs,
+    )
+    assert_same(vec.reset(seed=3), sync.reset(seed=3))
+    actions = np.random.default_rng(1).uniform(0.0, 1e-7, (12, n, 2)).astype(np.float32)
+    actions[1, 1] = 1.0  # env 1 diverges at step 1
+    ends = 0
+    for a in actions:
+        out = vec.step(a)
+        assert_same(out, sync.step(a))
+        done = out[2] | out[3]
+        ends += int(done.sum())
+        if mode is AutoresetMode.DISABLED and done.any():
+            assert_same(vec.reset(options={"reset_mask": done}), sync.reset(options={"reset_mask": done}))
+    assert ends >= 4
+
+
+def test_next_step_is_the_default_and_disabled_refuses_ended_envs() -> None:
+    """make_vec without a mode gives NEXT_STEP, as Gymnasium's own vector envs; DISABLED raises
+    ResetNeeded for an ended env until reset_mask resets it, and the refused step changes nothing."""
+    vec = gym.make_vec("CavityReach-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.autoreset_mode is AutoresetMode.NEXT_STEP
+    off = make_native(2, autoreset_mode="Disabled", **SHORT)
+    off.reset(seed=0)
+    zero = np.zeros((2, 2), dtype=np.float32)
+    for _ in range(4):
+        *_, truncated, _ = off.step(zero)
+    assert truncated.all()
+    before = off.batch.physics.x.copy()
+    with pytest.raises(gym.error.ResetNeeded, match="ended"):
+        off.step(zero)
+    assert np.array_equal(off.batch.physics.x, before) and off.elapsed_steps.tolist() == [4, 4]
+    off.reset(options={"reset_mask": np.array([True, True])})
+    off.step(zero)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        make_native(1, autoreset_mode="sometimes")
 
 
 def test_spaces_dtypes_and_autoreset_contract() -> None:
@@ -268,14 +319,15 @@ def test_errors_are_clear() -> None:
 
 
 def test_render_first_or_all_envs_as_the_single_env_draws_them() -> None:
-    """rgb_array frames of the first env (default) or of every env equal the single envs' frames."""
-    vec = make_native(2, render_mode="rgb_array", render_width=64, render_height=48)
+    """rgb_array frames of every env (default, one per env as Gymnasium's vector wrappers expect) or of
+    the first env equal the single envs' frames; vector RecordVideo works with its defaults."""
+    vec = make_native(2, render_mode="rgb_array", render_width=64, render_height=48, render_envs="first")
     vec.reset(seed=4)
     action = np.full((2, 2), 0.8, dtype=np.float32)
     vec.step(action)
     frames = vec.render()
     assert frames is not None and len(frames) == 1 and frames[0].shape == (48, 64, 3)
-    every = make_native(2, render_mode="rgb_array", render_width=64, render_height=48, render_envs="all")
+    every = make_native(2, render_mode="rgb_array", render_width=64, render_height=48)
     every.reset(seed=4)
     every.step(action)
     both = every.render()
@@ -286,3 +338,35 @@ def test_render_first_or_all_envs_as_the_single_env_draws_them() -> None:
     assert np.array_equal(single.render(), both[1])
     vec.close()
     vec.close()  # twice is fine
+
+
+def test_gymnasium_vector_observation_wrappers_and_record_video(tmp_path: Any) -> None:
+    """FlattenObservation, NormalizeObservation and FilterObservation (which need NEXT_STEP) and
+    RecordVideo with its default render_envs run on the native env in its default mode."""
+    from gymnasium.wrappers.vector import (
+        FilterObservation,
+        FlattenObservation,
+        NormalizeObservation,
+        RecordVideo,
+    )
+
+    zero = np.zeros((2, 2), dtype=np.float32)
+    native = {"num_envs": 2, "vectorization_mode": "vector_entry_point", "overrides": SHORT}
+    flat = NormalizeObservation(FlattenObservation(gym.make_vec("CavityReach-v0", **native)))
+    obs, _ = flat.reset(seed=0)
+    assert obs.shape == (2, flat.single_observation_space.shape[0]) and np.isfinite(obs).all()
+    for _ in range(5):
+        obs, *_ = flat.step(zero)
+    assert np.isfinite(obs).all()
+    picked = FilterObservation(gym.make_vec("CavityReach-v0", **native), ["observation"])
+    assert set(picked.reset(seed=0)[0]) == {"observation"}
+    video = RecordVideo(
+        gym.make_vec("CavityReach-v0", render_mode="rgb_array", render_width=64, render_height=48, **native),
+        str(tmp_path / "video"),
+        episode_trigger=lambda episode: True,
+    )
+    video.reset(seed=0)
+    for _ in range(5):
+        video.step(zero)
+    video.close()
+    assert list((tmp_path / "video").glob("*.mp4"))
