@@ -5,6 +5,11 @@ experiment, prints tables on stdout (progress on stderr) and writes CSV, PNG and
 only inside ``--out`` (each named after the scene, whose ``name`` the schema restricts to a safe
 identifier). With ``--json`` the last line of stdout is one JSON object of summary figures.
 
+For users finding their way: ``scenes`` lists the scenes (one line each: name, kind, vertex count,
+description), ``show SCENE [--set k=v ...]`` prints a scene as built (presets resolved) as TOML with
+each key's unit and meaning in a comment, then derived figures; ``warmup`` compiles every numba kernel
+variant ahead of the first run (numba caches them on disk).
+
 Errors: bad input (an argument, a scene, an override, a mesh file) is one line on stderr and exit
 status 2. Only the project's own error types are caught for that (:data:`USER_ERRORS`); anything else
 is a bug and keeps its traceback. The agents' commands share this plumbing (:class:`ArgumentParser`,
@@ -14,17 +19,23 @@ is a bug and keeps its traceback. The agents' commands share this plumbing (:cla
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
+import os
+import re
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, get_type_hints
 
 from cavity_env.mesh import MeshError
 from cavity_env.scene import Scene, SceneError, StrictError, load_scene, parse_sets
+
+if TYPE_CHECKING:
+    from cavity_env.scene import BuiltScene
 
 DEMO_SCENARIO = "press_sphere"
 """The default experiment scene (the demo's)."""
@@ -294,6 +305,276 @@ def cmd_integrators(args: argparse.Namespace) -> int:
     return 0
 
 
+def scene_kind(scene: Scene) -> str:
+    """``"reach"`` (an RL task) or ``"experiment"`` (a scene with a ``[press]`` table): the scene's own
+    ``kind`` where the schema has one, else derived from ``[press]``."""
+    kind = getattr(scene, "kind", None)
+    if isinstance(kind, str) and kind:
+        return kind
+    return "reach" if scene.press is None else "experiment"
+
+
+def cmd_scenes(args: argparse.Namespace) -> int:
+    """``scenes``: one line per scene: name, kind, vertex count, description."""
+    from cavity_env.scene import build_mesh, list_scenarios
+
+    rows, failed = [], 0
+    for name in list_scenarios():
+        try:
+            scene = load_scene(name)
+            vertices = f"{len(build_mesh(scene).vertices)}"
+        except USER_ERRORS as err:  # a broken scene file: name it and go on with the others
+            report_error("cavity-env scenes", err)
+            failed += 1
+            continue
+        rows.append((name, scene_kind(scene), vertices, scene.description))
+    width = max((len(r[0]) for r in rows), default=0)
+    kind_width = max((len(r[1]) for r in rows), default=0)
+    count_width = max((len(r[2]) for r in rows), default=0)
+    for name, kind, vertices, description in rows:
+        print(f"{name:<{width}}  {kind:<{kind_width}}  {vertices:>{count_width}} vertices  {description}")
+    return 2 if failed else 0
+
+
+def _toml_value(value: Any) -> str:
+    from cavity_env.scene.docs import toml_value
+
+    return toml_value(value)
+
+
+def _first_sentence(doc: str) -> str:
+    """``doc`` up to its first full stop followed by a capital ("e.g. x" does not end a sentence)."""
+    return re.split(r"(?<=[a-z0-9)\]`])\. (?=[A-Z])", doc, maxsplit=1)[0].rstrip(".") + "." if doc else ""
+
+
+def _table_rows(cls: type, obj: Any) -> list[tuple[str, str, str, str]]:
+    """(key, TOML value, unit, first sentence of the doc) of each value field of a scene table."""
+    from cavity_env.scene.strict import field_docs
+
+    return [
+        (d.key, _toml_value(getattr(obj, d.key)), d.unit, _first_sentence(d.doc)) for d in field_docs(cls)
+    ]
+
+
+def scene_tables(scene: Scene) -> list[tuple[str, list[tuple[str, str, str, str]]]]:
+    """The scene's tables in file order: ``("", top-level keys)``, then ``(table name, rows)`` for each
+    table that is set (a scene without ``[press]`` has none)."""
+    from cavity_env.scene.strict import table_class
+
+    hints = get_type_hints(Scene)
+    tables = [("", _table_rows(Scene, scene))]
+    for f in dataclasses.fields(Scene):
+        cls = table_class(hints[f.name])
+        value = getattr(scene, f.name)
+        if cls is not None and value is not None:
+            tables.append((f.name, _table_rows(cls, value)))
+    return tables
+
+
+def derived_figures(built: BuiltScene) -> dict[str, Any]:
+    """Figures that follow from a built scene: steps, stability, mesh sizes, durations."""
+    scene, model, sim = built.scene, built.model, built.scene.simulation
+    stable = built.stable_dt_s
+    figures: dict[str, Any] = {
+        "control_period_s": sim.control_dt_s,
+        "physics_step_s": sim.dt_s,
+        "substeps": sim.substeps,
+        "integrator": sim.integrator,
+        "stable_dt_s": stable if math.isfinite(stable) else None,
+        "dt_over_stable": sim.dt_s / stable if math.isfinite(stable) and stable > 0 else None,
+        "omega_max_rad_s": built.top_mode.omega,
+        "damping_ratio": built.top_mode.damping_ratio,
+        "vertices": model.n_vertices,
+        "edges": int(model.edges.shape[0]),
+        "faces": int(model.faces.shape[0]),
+        "pinned": int(model.pinned.sum()),
+        "bounding_radius_m": model.bounding_radius,
+    }
+    if scene.press is None:
+        figures["episode_s"] = scene.episode.max_steps * sim.control_dt_s
+    else:
+        figures["run_steps"] = round(scene.press.duration_s / sim.dt_s)
+    return figures
+
+
+def _derived_lines(built: BuiltScene) -> list[str]:
+    d = derived_figures(built)
+    sim = built.scene.simulation
+    if d["stable_dt_s"] is None:
+        stability = f"stable-step estimate of {sim.integrator}: unbounded"
+    else:
+        stability = (
+            f"stable-step estimate of {sim.integrator}: {d['stable_dt_s']:.4g} s"
+            f" (dt_s = {sim.dt_s:g} s is {d['dt_over_stable']:.2f} of it)"
+        )
+    lines = [
+        f"control period{' (env step)' if 'episode_s' in d else ''}: {d['control_period_s']:g} s"
+        f" = dt_s {sim.dt_s:g} s x substeps {sim.substeps}",
+        stability,
+        f"highest mode at rest: omega {d['omega_max_rad_s']:.4g} rad/s,"
+        f" damping ratio {d['damping_ratio']:.3g}",
+        f"mesh: {d['vertices']} vertices, {d['edges']} edges, {d['faces']} faces, {d['pinned']} pinned;"
+        f" bounding radius {d['bounding_radius_m']:.4g} m",
+    ]
+    if "episode_s" in d:
+        lines.append(f"episode: {built.scene.episode.max_steps} steps = {d['episode_s']:g} s simulated")
+    else:
+        lines.append(f"press-release run: {d['run_steps']} physics steps")
+    return lines
+
+
+def scene_text(built: BuiltScene) -> str:
+    """The built scene as TOML (it loads back to the same scene), each key's unit and meaning in a
+    comment, then the derived figures as comments."""
+    scene = built.scene
+    out = [f"# {scene.name}, built from {scene.source} (presets resolved, overrides applied)"]
+    for table, rows in scene_tables(scene):
+        if table:
+            out += ["", f"[{table}]"]
+        assignments = [f"{key} = {value}" for key, value, _, _ in rows]
+        width = min(max((len(a) for a in assignments), default=0), 40)
+        for assignment, (_, _, unit, doc) in zip(assignments, rows, strict=True):
+            note = " ".join(part for part in (f"[{unit}]" if unit else "", doc) if part)
+            out.append(f"{assignment:<{width}}  # {note}" if note else assignment)
+    out += ["", "# derived", *(f"#   {line}" for line in _derived_lines(built))]
+    return "\n".join(out)
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    """``show``: the resolved scene, key by key with units, and its derived figures."""
+    from cavity_env.scene import build_scene
+
+    built = build_scene(load_scene(args.scene, _overrides(args.set)))
+    if args.json:
+        units = {
+            f"{table}.{key}" if table else key: unit
+            for table, rows in scene_tables(built.scene)
+            for key, _, unit, _ in rows
+            if unit
+        }
+        scene = dataclasses.asdict(built.scene)
+        print(json.dumps({"scene": scene, "units": units, "derived": derived_figures(built)}))
+    else:
+        print(scene_text(built))
+    return 0
+
+
+WARMUP_NOTICE = "compiling kernels, about a minute the first time; cached afterwards"
+
+SMALL_SPHERE = {"mesh.params.subdivisions": 1, "probes.patch_radius_m": 0.06}
+"""Overrides of the shipped sphere that warmup runs on: 42 vertices (compiled code does not depend on the
+size), with a probe patch wide enough for its coarser edges."""
+
+
+def _dispatchers() -> list[Any]:
+    """Every numba function defined in the project's loaded modules."""
+    from numba.core.dispatcher import Dispatcher
+
+    found: dict[int, Any] = {}
+    for name, module in list(sys.modules.items()):
+        if name == "cavity_env" or name.startswith("cavity_env."):
+            for value in vars(module).values():
+                if isinstance(value, Dispatcher):
+                    found[id(value)] = value
+    return list(found.values())
+
+
+def _cache_counts() -> tuple[int, int]:
+    """(compiled, loaded from the on-disk cache) signatures over the project's numba functions so far."""
+    compiled = cached = 0
+    for dispatcher in _dispatchers():
+        stats = dispatcher.stats
+        compiled += sum(stats.cache_misses.values())
+        cached += sum(stats.cache_hits.values())
+    return compiled, cached
+
+
+def warmup_variants() -> list[tuple[str, Callable[[], None]]]:
+    """(label, run) of every compiled kernel variant this process can reach: the physics kernel per
+    dtype and layout (the schemes share one compiled loop; each is run), the inspection pass (serial and
+    threaded), the probe force spread and the renderer, on small models of the shipped sphere."""
+    import numba
+    import numpy as np
+
+    from cavity_env.envs.core import new_batch
+    from cavity_env.envs.render import Renderer
+    from cavity_env.envs.task import Task
+    from cavity_env.physics import Control, Simulator, kernels
+    from cavity_env.physics import probes as physics_probes
+    from cavity_env.physics.kernels import INSPECT_PARALLEL_FROM, MIN_LANES
+    from cavity_env.scene import build_scene, shipped_dir
+
+    threads = numba.get_num_threads()
+    batches = sorted({1, threads, max(64, MIN_LANES * threads)})  # scalar serial, scalar threaded, lanes
+    variants: list[tuple[str, Callable[[], None]]] = []
+    sphere = shipped_dir() / "sphere.toml"
+    built = {
+        dtype: build_scene(load_scene(sphere, {**SMALL_SPHERE, "simulation.dtype": dtype}))
+        for dtype in ("float64", "float32")
+    }
+    for dtype, scene in built.items():
+        model = scene.model
+        for size in batches:
+            layout, chunks, _ = kernels.layout(model, size, threads)
+            envs = "one env" if size == 1 else f"{size} envs"
+            if size > 1 and min(chunks, threads) > 1:
+                envs += f" over {min(chunks, threads)} threads"
+
+            def advance(model: Any = model, size: int = size) -> None:
+                state = model.state(size)
+                push = Control(np.full((size, model.n_vertices, 3), 1e-3))
+                for integrator in kernels.SCHEMES:
+                    sim = Simulator(model, dt_s=1e-4, substeps=2, integrator=integrator, backend="numba")
+                    sim.advance(sim.advance(state), push)
+
+            variants.append(
+                (f"advance {dtype}, {layout} layout, {envs} ({', '.join(kernels.SCHEMES)})", advance)
+            )
+        for size in sorted({1, max(INSPECT_PARALLEL_FROM, threads)} if threads > 1 else {1}):
+            mode = "serial" if size < INSPECT_PARALLEL_FROM or threads == 1 else "threaded"
+
+            def inspect(model: Any = model, size: int = size) -> None:
+                Simulator(model, dt_s=1e-4, backend="numba").inspect(model.state(size))
+
+            variants.append(
+                (f"inspect {dtype}, {mode}, {'one env' if size == 1 else f'{size} envs'}", inspect)
+            )
+
+    task = Task.from_built(built["float64"])
+
+    def probe_spread() -> None:
+        batch = new_batch(task, 1)
+        physics_probes.vertex_forces(batch.weights, np.ones((1, task.n_probes, 3)))
+
+    def draw() -> None:
+        Renderer(task, 64, 64).draw(new_batch(task, 1), 0, step=0)
+
+    variants += [("probe force spread", probe_spread), ("render frame", draw)]
+    return variants
+
+
+def cmd_warmup(args: argparse.Namespace) -> int:
+    """``warmup``: compile (or load from numba's cache) every kernel variant, with progress on stderr."""
+    _log(WARMUP_NOTICE)
+    started = time.perf_counter()
+    variants = warmup_variants()
+    for i, (label, run) in enumerate(variants, 1):
+        before, t0 = _cache_counts(), time.perf_counter()
+        run()
+        after = _cache_counts()
+        compiled, cached = after[0] - before[0], after[1] - before[1]
+        status = "compiled" if compiled else "from the cache" if cached else "already loaded"
+        _log(f"[{i}/{len(variants)}] {label}: {time.perf_counter() - t0:.1f} s, {status}")
+    compiled, cached = _cache_counts()
+    paths = [str(d.stats.cache_path) for d in _dispatchers() if d.stats.cache_path]
+    where = f"; cache under {os.path.commonpath(paths)}" if paths else ""
+    print(
+        f"warmup: {len(variants)} kernel variants ready in {time.perf_counter() - started:.1f} s"
+        f" ({compiled} functions compiled, {cached} loaded from the cache{where})"
+    )
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, out: str | None) -> None:
     p.add_argument("--out", default=out, help=f"output folder (default {out or './out/demo'})")
     p.add_argument(
@@ -309,7 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = ArgumentParser(
         prog="cavity-env",
-        description="The paper's press-release experiment on both models, a force sweep, integrators.",
+        description="The paper's press-release experiment on both models, a force sweep, integrators;"
+        " the scenes, one scene in full, and compiling the kernels ahead.",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     setters = {"action": "append", "default": [], "metavar": "KEY=VALUE"}
@@ -356,6 +638,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG")
     _common(p, "out/integrators")
     p.set_defaults(func=cmd_integrators)
+
+    p = sub.add_parser("scenes", help="list the scenes: name, kind, vertex count, description")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("show", help="a scene as built: every key with its unit, and derived figures")
+    p.add_argument("scene", help="scene name in scenarios/ or a .toml path")
+    p.add_argument("--set", help=set_help, **setters)  # type: ignore[arg-type]
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of annotated TOML")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("warmup", help="compile every numba kernel variant now (cached for later runs)")
+    p.set_defaults(func=cmd_warmup)
     return parser
 
 

@@ -157,3 +157,141 @@ def test_a_real_process_prints_one_line_and_exits_2(tmp_path: Path) -> None:
     assert out.returncode == 2, out.stderr
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
     assert out.stderr.startswith("cavity-env: error: --dt-ms 0: out of range")
+
+
+# -- scenes, show, warmup ------------------------------------------------------------------------------
+def test_scenes_lists_every_scene_with_its_kind_and_vertex_count(capsys: pytest.CaptureFixture[str]) -> None:
+    """One line per scene: name, kind (reach or experiment), vertex count, description."""
+    from cavity_env.scene import build_mesh, list_scenarios, load_scene
+
+    assert main(["scenes"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = list_scenarios()
+    assert len(lines) == len(names) and {"sphere", "press_sphere"} <= set(names)
+    for name, line in zip(names, lines, strict=True):
+        scene = load_scene(name)
+        kind = "experiment" if scene.press is not None else "reach"
+        words = line.split()
+        assert words[:4] == [name, kind, str(len(build_mesh(scene).vertices)), "vertices"], line
+        assert line.endswith(scene.description)
+
+
+def test_scenes_names_a_broken_scene_and_lists_the_rest(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A scene file that does not load is one line on stderr; the others are listed; status 2."""
+    (tmp_path / "good.toml").write_text((ROOT / "scenarios" / "sphere.toml").read_text())
+    (tmp_path / "bad.toml").write_text('name = "bad"\n[material]\nks = -1.0\n')
+    monkeypatch.setenv("CAVITY_ENV_SCENARIOS", str(tmp_path))
+    assert main(["scenes"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.startswith("good ") and captured.out.count("\n") == 1
+    assert captured.err.count("\n") == 1 and "bad.toml: [material] ks = -1.0: out of range" in captured.err
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [(["sphere"], "sphere"), (["press_stomach", "--set", "simulation.preset=fast"], "press_stomach")],
+)
+def test_show_prints_the_built_scene_as_toml_with_units_and_derived_figures(
+    capsys: pytest.CaptureFixture[str], args: list[str], name: str
+) -> None:
+    """The output is TOML that loads back to the built scene (presets resolved); units and docs are
+    comments; the derived figures follow."""
+    import tomllib
+
+    from cavity_env.scene import build_scene, load_scene, parse_scene, parse_sets
+    from cavity_env.scene.spec import Scene
+
+    assert main(["show", *args]) == 0
+    text = capsys.readouterr().out
+    built = build_scene(load_scene(name, parse_sets(args[2::2], Scene)))
+    back = parse_scene(tomllib.loads(text), source=built.scene.source)
+    assert back == built.scene
+    lines = text.splitlines()
+    assert any(line.startswith("ks = 50.0") and "# [N/m] Surface spring stiffness" in line for line in lines)
+    assert "[material]" in lines and "[simulation]" in lines and ("[press]" in lines) == (name != "sphere")
+    sim = built.scene.simulation
+    derived = text.split("# derived\n")[1]
+    assert "control period" in derived and f"{sim.control_dt_s:g} s = dt_s {sim.dt_s:g} s" in derived
+    assert f"stable-step estimate of {sim.integrator}: {built.stable_dt_s:.4g} s" in derived
+    assert f"{built.model.n_vertices} vertices, {built.model.edges.shape[0]} edges" in derived
+
+
+def test_show_applies_overrides_and_has_a_json_form(capsys: pytest.CaptureFixture[str]) -> None:
+    """--set changes the shown value; --json is one object with the scene, units and derived figures."""
+    import json
+
+    assert main(["show", "sphere", "--set", "material.ks=80", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1
+    data = json.loads(out)
+    assert data["scene"]["material"]["ks"] == 80.0 and data["units"]["material.ks"] == "N/m"
+    assert data["derived"]["vertices"] == 162 and data["derived"]["control_period_s"] == pytest.approx(0.02)
+    assert main(["show", "sphere", "--set", "material.ks=80"]) == 0
+    assert "\nks = 80.0 " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "parts"),
+    [
+        (["show", "nope"], ("unknown scenario 'nope'; available: ",)),
+        (["show", "sphere", "--set", "material.kss=1"], ("unknown key(s) kss (did you mean ks", "override")),
+        (["show", "sphere", "--set", "simulation.dt_s=0.05"], ("beyond the stable-step estimate",)),
+        (["show"], ("the following arguments are required: scene",)),
+        (["scenes", "extra"], ("unrecognized arguments: extra",)),
+    ],
+)
+def test_bad_show_and_scenes_arguments(
+    capsys: pytest.CaptureFixture[str], args: list[str], parts: tuple[str, ...]
+) -> None:
+    _refused(capsys, args, *parts)
+
+
+def test_warmup_covers_every_kernel_variant() -> None:
+    """Both dtypes, each layout the thread count can reach (scalar, threaded scalar, lanes), the
+    inspection pass, the probe spread and the renderer."""
+    from cavity_env.cli import warmup_variants
+
+    labels = [label for label, _ in warmup_variants()]
+    for dtype in ("float64", "float32"):
+        ours = [label for label in labels if dtype in label]
+        assert any("scalar layout, one env" in label for label in ours)
+        assert any("lanes layout" in label for label in ours)
+        assert any(label.startswith("inspect") for label in ours)
+        assert all(
+            "rk4" in label and "explicit_euler" in label for label in ours if label.startswith("advance")
+        )
+    assert "probe force spread" in labels and "render frame" in labels
+
+
+@pytest.mark.slow
+def test_warmup_says_so_first_then_loads_the_cache_on_a_second_run() -> None:
+    """The notice comes first on stderr, then one progress line per variant; a second run compiles nothing.
+
+    A few seconds once numba's cache is warm (other tests warm most of it); the first run on a fresh
+    checkout compiles everything (about 1.5 minutes on 2 busy cores).
+    """
+    from cavity_env.cli import WARMUP_NOTICE
+
+    runs = [
+        subprocess.run(
+            [sys.executable, "-m", "cavity_env", "warmup"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        for _ in range(2)
+    ]
+    for run in runs:
+        assert run.returncode == 0, run.stderr
+        err = run.stderr.splitlines()
+        assert err[0] == WARMUP_NOTICE
+        total = len(err) - 1
+        assert total >= 10 and all(line.startswith(f"[{i}/{total}] ") for i, line in enumerate(err[1:], 1))
+        assert run.stdout.startswith(f"warmup: {total} kernel variants ready in ")
+    assert "(0 functions compiled, " in runs[1].stdout
+    assert all(
+        line.endswith(("from the cache", "already loaded")) for line in runs[1].stderr.splitlines()[1:]
+    )
