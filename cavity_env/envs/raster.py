@@ -80,10 +80,11 @@ def fill_triangles(screen, faces, rgb, color, depth):  # type: ignore[no-untyped
         area = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
         if not abs(area) >= 1e-12:  # degenerate on screen (or NaN)
             continue
-        x0 = max(int(np.floor(min(ax, bx, cx))), 0)
-        x1 = min(int(np.ceil(max(ax, bx, cx))), w - 1)
-        y0 = max(int(np.floor(min(ay, by, cy))), 0)
-        y1 = min(int(np.ceil(max(ay, by, cy))), h - 1)
+        # clamped as floats first: a far-off vertex (1e30 px) must not overflow the int conversion
+        x0 = int(max(np.floor(min(ax, bx, cx)), 0.0))
+        x1 = int(min(np.ceil(max(ax, bx, cx)), w - 1.0))
+        y0 = int(max(np.floor(min(ay, by, cy)), 0.0))
+        y1 = int(min(np.ceil(max(ay, by, cy)), h - 1.0))
         if x0 > x1 or y0 > y1:
             continue
         # weights as linear functions of the pixel centre: l = gx * d[x] + gy * d[y] + d[c]
@@ -147,11 +148,13 @@ def draw_capsules(color, ends, radii, rgb):  # type: ignore[no-untyped-def]
     for p in range(ends.shape[0]):
         ax, ay, bx, by = ends[p, 0], ends[p, 1], ends[p, 2], ends[p, 3]
         outer, inner = radii[p, 0], radii[p, 1]
+        if not (np.isfinite(ax + ay + bx + by) and np.isfinite(outer) and np.isfinite(inner)):
+            continue
         reach = outer + 1.0
-        x0 = max(int(np.floor(min(ax, bx) - reach)), 0)
-        x1 = min(int(np.ceil(max(ax, bx) + reach)), w - 1)
-        y0 = max(int(np.floor(min(ay, by) - reach)), 0)
-        y1 = min(int(np.ceil(max(ay, by) + reach)), h - 1)
+        x0 = int(max(np.floor(min(ax, bx) - reach), 0.0))
+        x1 = int(min(np.ceil(max(ax, bx) + reach), w - 1.0))
+        y0 = int(max(np.floor(min(ay, by) - reach), 0.0))
+        y1 = int(min(np.ceil(max(ay, by) + reach), h - 1.0))
         dx, dy = bx - ax, by - ay
         length2 = dx * dx + dy * dy
         for py in range(y0, y1 + 1):

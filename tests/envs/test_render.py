@@ -262,3 +262,25 @@ def test_record_video_headless(tmp_path: Path) -> None:
         env.close()
     videos = list(folder.glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+
+def test_far_off_and_non_finite_geometry_draws_nothing_and_does_not_crash() -> None:
+    """Triangles off the frame at 1e30 px or with a NaN vertex, and such primitives, leave the frame as
+    it was (no int overflow); a huge triangle that covers the frame fills it."""
+    color, depth = np.empty((16, 16, 3)), np.empty((16, 16))
+    raster.clear(color, depth, np.zeros(3))
+    screen = np.array(
+        [[1e30, 0.0, 0.0], [1e30, 10.0, 0.0], [2e30, 5.0, 0.0], [np.nan, 1.0, 0.0], [1.0, 9.0, 0.0]]
+    )
+    raster.fill_triangles(screen, np.array([[0, 1, 2], [3, 1, 4]]), np.ones((5, 3)), color, depth)
+    ends = np.array([[1e30, 1e30, 1e30, 1e30], [np.nan, 1.0, 2.0, 3.0], [-1e30, -1e30, -1e30, -1e30]])
+    raster.draw_capsules(color, ends, np.array([[3.0, -1.0], [3.0, -1.0], [np.inf, -1.0]]), np.ones((3, 3)))
+    assert not color.any()
+    raster.fill_triangles(
+        np.array([[-1e30, -1e30, 0.0], [1e30, 0.0, 0.0], [0.0, 1e30, 0.0]]),
+        np.array([[0, 1, 2]]),
+        np.ones((3, 3)),
+        color,
+        depth,
+    )
+    assert np.all(color == 1.0)
