@@ -10,12 +10,15 @@ the step when the caller passes it, ``unstable`` after a diverged step, and a le
 :data:`LEGEND_MIN_PX` and more.
 
 Pixels come from :mod:`cavity_env.envs.raster` (numba: a per-triangle bounding-box z-buffer loop, and
-anti-aliased discs, rings and lines; why numba there). Measured in one run (old and new interleaved, two
-rounds) on a shared 2-core VM at load ~2.9, 320 x 320, one env after a push, median per frame, the NumPy
-z-buffer with a Python loop over faces this replaced -> this one: ``sphere`` (320 faces) 103-109 ms ->
-1.8 ms (56-60x); ``stomach`` (576 faces) 156-163 ms -> 2.0-2.2 ms (72-81x); one env step there took
-0.8-1.0 ms. Of the ~1.8 ms, the triangle fill is ~0.5 ms, the rest is NumPy glue, overlay and the
-uint8 conversion. Only :meth:`Renderer.show` (``"human"`` mode) imports matplotlib.
+anti-aliased discs, rings and lines; why numba there). Measured in one run each (old and new
+interleaved, two rounds, median per frame) on a shared 2-core VM, 320 x 320, one env after a push, the
+NumPy z-buffer with a Python loop over faces this replaced -> this one: at load ~1.4, ``sphere`` (320
+faces, ~43k surface pixels) 61-68 ms -> 1.76 ms (35-39x), ``stomach`` (576 faces) 74 ms -> 1.43 ms
+(52x); at load ~2.9, sphere 103-109 ms -> 1.8 ms (56-60x), stomach 156-163 ms -> 2.0-2.2 ms (72-81x).
+One env step took 0.8-1.0 ms. Of a sphere frame, the triangle fill is ~0.5 ms; the rest is NumPy glue
+for the marks (~0.3 ms), the overlay (~0.2 ms), clearing and the uint8 conversion (~0.3 ms).
+
+Only :meth:`Renderer.show` (``"human"`` mode) imports matplotlib.
 """
 
 from __future__ import annotations
