@@ -227,7 +227,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
 
         if self._renderer is None:
             self._renderer = render.Renderer(self.task, *self.render_size)
-        frame = self._renderer.draw(self._batch, 0)
+        frame = self._renderer.draw(self._batch, 0, step=self._steps)
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None

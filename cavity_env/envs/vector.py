@@ -510,7 +510,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
 
         if self._renderer is None:
             self._renderer = render.Renderer(self.task, *self.render_size)
-        frame: NDArray[np.uint8] = self._renderer.draw(self._batch, int(env))
+        frame: NDArray[np.uint8] = self._renderer.draw(self._batch, int(env), step=int(self._elapsed[env]))
         return frame
 
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
