@@ -64,7 +64,7 @@ def test_same_state_same_bytes_across_renderers_and_envs() -> None:
         env.reset(seed=3)
         env.step(np.full(env.action_space.shape, 0.6, dtype=np.float32))
         frames.append(env.render())
-        frames.append(render.Renderer(env.task, 120, 90).draw(env.batch, 0))
+        frames.append(render.Renderer(env.task, 120, 90).draw(env.batch, 0, step=1))
     assert all(f is not None and f.shape == (90, 120, 3) and f.dtype == np.uint8 for f in frames)
     assert all(np.array_equal(frames[0], f) for f in frames[1:])
 

@@ -275,7 +275,7 @@ def test_field_docs_list_literal_choices_and_defaults() -> None:
 
 def test_field_docs_skip_tables_and_the_loader_set_source() -> None:
     """Scene's own rows are its top-level values: sub-tables (press too) and `source` are not keys."""
-    assert [d.key for d in field_docs(Scene)] == ["name", "description"]
+    assert [d.key for d in field_docs(Scene)] == ["name", "description", "kind"]
 
 
 def test_field_docs_read_attribute_docstrings_of_physics_terms() -> None:
