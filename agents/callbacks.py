@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.curves import CURVE_FIELDS
-from agents.evaluate import EVAL_SEED, eval_seeds, run_episodes, summarize
+from agents.evaluate import EVAL_SEED, aggregate, eval_seeds, run_episodes
 from agents.policies import PPOPolicy
 
 
@@ -101,7 +101,7 @@ class FixedSeedEval(BaseCallback):
         space = self.eval_env.observation_space
         assert isinstance(space, gym.spaces.Dict)
         policy = PPOPolicy(self.model, self._normalizer(), space)
-        summary = summarize(
+        summary = aggregate(
             run_episodes(self.eval_env, policy, self.seeds), self.scenario, "ppo", self.seed, 0.0
         )
         took = time.perf_counter() - began

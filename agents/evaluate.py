@@ -133,7 +133,7 @@ def ci95(values: Any) -> float:
     return float(1.96 * v.std(ddof=1) / math.sqrt(v.size))
 
 
-def summarize(
+def aggregate(
     episodes: list[Episode],
     scenario: str,
     policy: str,
@@ -141,7 +141,7 @@ def summarize(
     wall_s: float,
     episodes_to_success: float | None = None,
 ) -> dict[str, Any]:
-    """The evaluation summary (:data:`JSON_KEYS`): rates 0..1, errors in mm, means over episodes."""
+    """The episodes aggregated (:data:`JSON_KEYS`): rates 0..1, errors in mm, means over episodes."""
     success = np.array([e.success for e in episodes], dtype=np.float64)
     error_mm = np.array([e.goal_error_m for e in episodes]) * 1e3
     first = np.array([e.first_success_step for e in episodes])
@@ -182,7 +182,7 @@ def evaluate(
         wall = time.perf_counter() - start
     finally:
         env.close()
-    return summarize(results, scenario, policy_spec, seed, wall, training_episodes(policy_spec)), results
+    return aggregate(results, scenario, policy_spec, seed, wall, training_episodes(policy_spec)), results
 
 
 def training_episodes(policy_spec: str) -> float | None:
