@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -199,10 +200,15 @@ class Task:
         """Length of the ``observation`` vector, 6 M + 9 K (see :func:`observation_layout`)."""
         return 6 * self.n_markers + 9 * self.n_probes
 
-    @property
+    @cached_property
     def velocity_scale(self) -> float:
         """Factor turning a velocity (m/s) into length-scale units per control period."""
         return self.scene.simulation.control_dt_s / self.length_scale_m
+
+    @cached_property
+    def marker_rest(self) -> FloatArray:
+        """Rest positions of the markers, (M, 3), in the model's dtype (gathered once, not per step)."""
+        return self.model.rest_positions[self.markers]
 
     # -- episodes -------------------------------------------------------------------------------
     def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
@@ -273,7 +279,7 @@ class Task:
     # -- observation -----------------------------------------------------------------------------
     def achieved_goal(self, x: FloatArray) -> FloatArray:
         """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""
-        d = x[:, self.markers] - self.model.rest_positions[self.markers]
+        d = x[:, self.markers] - self.marker_rest
         return d.reshape(x.shape[0], -1) / self.length_scale_m
 
     def observe(self, x: FloatArray, v: FloatArray, sites: IntArray, forces: FloatArray) -> FloatArray:
@@ -295,13 +301,15 @@ class Task:
     def goal_error_m(self, achieved: Any, desired: Any) -> FloatArray:
         """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
         diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
-        per_marker = np.sum(diff.reshape(*diff.shape[:-1], -1, 3) ** 2, axis=-1)
-        return np.sqrt(np.mean(per_marker, axis=-1)) * self.length_scale_m
+        per_marker = (diff * diff).reshape(*diff.shape[:-1], -1, 3).sum(axis=-1)
+        # sum / M is np.mean's own arithmetic (the same pairwise sum, one division), without its overhead.
+        return np.sqrt(per_marker.sum(axis=-1) / per_marker.shape[-1]) * self.length_scale_m
 
     def effort(self, forces: FloatArray) -> FloatArray:
         """Mean over probes of ``(|F_k| / max_force_n)^2``, (B,), from forces (B, K, 3) in N."""
         f = forces / self.scene.probes.max_force_n
-        return np.mean(np.sum(f * f, axis=-1), axis=-1)
+        per_probe = (f * f).sum(axis=-1)
+        return per_probe.sum(axis=-1) / per_probe.shape[-1]
 
     def is_success(self, error_m: FloatArray, unstable: BoolArray) -> BoolArray:
         """Success: the RMS marker error is below ``success_threshold_m`` and the step did not diverge."""

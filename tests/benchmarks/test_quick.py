@@ -76,7 +76,22 @@ def test_envs_single_quick(tmp_path: Path, committed: dict[Path, float]) -> None
     rows = _csv(out / "envs_single.csv")
     assert [r["scenario"] for r in rows] == ["sphere", "stomach"]
     assert all(r["config"] == "single" and float(r["cpu_env_steps_per_s"]) > 0 for r in rows)
+
     assert "| sphere | 162 |" in (out / "envs_single.md").read_text()
+
+
+def test_envs_overhead_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The overhead study (this tree against itself): step, physics and their difference per tree."""
+    import json
+
+    from benchmarks.envs.overhead import main
+
+    out = _quick(main, tmp_path)
+    best = json.loads((out / "envs_overhead.json").read_text())["best"]
+    for tree in ("before", "after"):
+        r = best[tree]["sphere"]
+        assert 0.0 < r["physics_s"] < r["step_s"]  # the env step costs its physics and then some
+    assert "overhead this tree / this tree" in (out / "envs_overhead.md").read_text()
 
 
 def test_tradeoff_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
@@ -132,6 +147,7 @@ def test_quick_refuses_committed_results(tmp_path: Path) -> None:
 ENTRY_POINTS = (
     "benchmarks.physics",
     "benchmarks.envs",
+    "benchmarks.envs.overhead",
     "benchmarks.tradeoff",
     "benchmarks.paper",
     "benchmarks.agents.run_benchmark",
