@@ -34,7 +34,7 @@ from cavity_env.physics import (
 )
 from cavity_env.physics.integrators import Integrator, make_integrator
 from cavity_env.physics.simulator import resolve_backend
-from cavity_env.scene import BuiltScene, Scene, build_scene, load_scene
+from cavity_env.scene import BuiltScene, Scene, SceneError, build_scene, load_scene
 
 Log = Callable[[str], None]
 
@@ -53,14 +53,24 @@ def press_setup(built: BuiltScene, backend: str | None = None) -> PressSetup:
     scene = built.scene
     press = scene.press
     if press is None:
-        raise ValueError(f"{scene.source}: the press-release experiment needs a [press] table")
+        raise SceneError(
+            f"{scene.source}: the press-release experiment needs a [press] table (kind = 'experiment')",
+            ("press",),
+        )
     if built.model.ks_shape <= 0.0:
-        raise ValueError(f"{scene.source}: [material] ks_shape = 0: both models would be the plain one")
+        raise SceneError(
+            f"{scene.source}: [material] ks_shape = 0: both models would be the plain one; allowed > 0",
+            ("material.ks_shape",),
+        )
     cap = cap_vertices(built.mesh, press.patch_direction, press.patch_fraction)
     # A pinned vertex cannot move, so force put on it would silently vanish: press the free ones only.
     patch = cap[~built.model.pinned[cap]]
     if patch.size == 0:
-        raise ValueError(f"{scene.source}: [press] the patch has no free vertex (all pinned)")
+        raise SceneError(
+            f"{scene.source}: [press] patch_direction / patch_fraction: the patch has no free vertex (all"
+            " pinned); move the patch or pin less",
+            ("press.patch_direction", "press.patch_fraction"),
+        )
     direction = np.asarray(press.direction, dtype=np.float64)
     sim = scene.simulation
     return PressSetup(
