@@ -48,3 +48,20 @@ def sphere_model(
 def rng() -> np.random.Generator:
     """A seeded generator: every test run sees the same random states."""
     return np.random.default_rng(12345)
+
+
+def assert_refused(
+    capsys: pytest.CaptureFixture[str], main: Any, args: list[str], prefix: str, *parts: str
+) -> str:
+    """Run a command's ``main(args)``: status 2 and one line on stderr that starts with ``prefix`` and
+    holds every part, no traceback (argparse's own usage errors included)."""
+    try:
+        code = main(args)
+    except SystemExit as exit_:
+        code = int(exit_.code or 0)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith(prefix) and err.count("\n") == 1 and "Traceback" not in err, err
+    for part in parts:
+        assert part in err, f"{part!r} not in {err!r}"
+    return err

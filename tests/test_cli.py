@@ -10,21 +10,14 @@ import pytest
 
 from cavity_env.cli import main
 
+from .conftest import assert_refused
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _refused(capsys: pytest.CaptureFixture[str], args: list[str], *parts: str) -> str:
     """Run the command; assert status 2 and a one-line message holding every part (no traceback)."""
-    try:
-        code = main(args)
-    except SystemExit as exit_:  # argparse's own usage errors
-        code = int(exit_.code or 0)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("cavity-env") and err.count("\n") == 1 and "Traceback" not in err, err
-    for part in parts:
-        assert part in err, f"{part!r} not in {err!r}"
-    return err
+    return assert_refused(capsys, main, args, "cavity-env", *parts)
 
 
 @pytest.mark.parametrize("command", ["press-release", "sweep", "integrators"])

@@ -15,6 +15,8 @@ import pytest
 from agents import evaluate, report, train
 from agents.config import ConfigError
 
+from ..conftest import assert_refused
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -22,16 +24,7 @@ def _refused(
     capsys: pytest.CaptureFixture[str], main: Callable[[list[str]], int], args: list[str], *parts: str
 ) -> str:
     """Run ``main(args)``; assert status 2 and one line on stderr holding every part, no traceback."""
-    try:
-        code = main(args)
-    except SystemExit as exit_:  # argparse's own usage errors
-        code = int(exit_.code or 0)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("python -m agents.") and err.count("\n") == 1 and "Traceback" not in err, err
-    for part in parts:
-        assert part in err, f"{part!r} not in {err!r}"
-    return err
+    return assert_refused(capsys, main, args, "python -m agents.", *parts)
 
 
 @pytest.mark.parametrize(
