@@ -104,8 +104,9 @@ def test_wheel_installs_and_makes_every_rl_scene_outside_the_checkout(tmp_path: 
     names = set(zipfile.ZipFile(wheel).namelist())
     for scene in list_scenarios():
         assert f"cavity_env/scenarios/{scene}.toml" in names
-    for agents_file in (ROOT / "scenarios" / "agents").glob("*.toml"):
-        assert f"cavity_env/scenarios/agents/{agents_file.name}" in names
+    for sub, pattern in (("agents", "*.toml"), ("zoo", "*.yml")):
+        for shipped in (ROOT / "scenarios" / sub).glob(pattern):
+            assert f"cavity_env/scenarios/{sub}/{shipped.name}" in names
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
