@@ -77,7 +77,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--lambda", dest="lambda_", type=float, default=0.9, help="GAE lambda")
     p.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="MLP widths")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--checkpoint", default=None, help="save the trained algorithm to this folder")
+    p.add_argument(
+        "--checkpoint", default=None, help="save the trained algorithm here (pickles: load only your own)"
+    )
     return p.parse_args(argv)
 
 
