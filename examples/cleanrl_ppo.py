@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 import torch
 from torch import nn
@@ -55,6 +56,9 @@ class Args:
     """``torch.backends.cudnn.deterministic`` (kept from CleanRL; the run is on the CPU)."""
     torch_threads: int = 1
     """Torch intra-op threads: the env, not the small MLP, is the cost; more threads fight it."""
+    numba_threads: int = 1
+    """Threads of the physics kernels. With more, their OpenMP threads spin between calls and take the
+    CPU from torch's update: on two shared cores that made whole runs 10x slower."""
     tensorboard: bool = False
     """Write TensorBoard scalars under ``runs/`` (needs the ``tensorboard`` package)."""
     save_model: bool = False
@@ -206,6 +210,7 @@ def main(args: Args) -> dict[str, Any]:
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.torch_threads)
+    numba.set_num_threads(min(args.numba_threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     device = torch.device("cpu")
 
     envs = make_envs(args)

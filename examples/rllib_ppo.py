@@ -38,13 +38,19 @@ ENV_NAME = "cavity-reach-flat"
 def make_flat_vector_env(env_config: dict[str, Any]) -> Any:
     """RLlib's env creator: the native vector env of ``num_envs`` envs with a flat Box observation.
 
-    RLlib calls it with ``env_config`` plus ``num_envs``; ``env_id`` names the CavityReach id and
-    ``env_kwargs`` goes to ``gym.make_vec`` (``scenario``, ``overrides``, ...). Imports inside, because it
+    RLlib calls it with ``env_config`` plus ``num_envs``; ``env_id`` names the CavityReach id,
+    ``env_kwargs`` goes to ``gym.make_vec`` (``scenario``, ``overrides``, ...) and ``numba_threads``
+    (default 1) sets the physics kernels' threads. Imports inside, because it
     runs in each env runner's process, on whichever node Ray placed it.
     """
     import gymnasium as gym
+    import numba
 
     import cavity_env  # noqa: F401 (registers the ids in this worker)
+
+    # An env runner holds one CPU: more kernel threads would only spin against the runner's own work.
+    threads = min(int(env_config.get("numba_threads", 1)), numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    numba.set_num_threads(threads)
 
     venv = gym.make_vec(
         env_config.get("env_id", "CavityReach-v0"),
