@@ -523,7 +523,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         return tuple(self.render_env(b) for b in self.render_envs)
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Drop the renderer."""
-        if self._renderer is not None:
+        """Drop the renderer (safe on an env whose constructor raised: Gymnasium 1.2 closes it)."""
+        if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
             self._renderer = None
