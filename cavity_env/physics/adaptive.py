@@ -114,7 +114,7 @@ class AdaptiveRK:
         stats = AdaptiveStats()
         t, t_end = 0.0, float(dt)
         h = min(t_end, self.next_step or t_end)
-        kx0, kv0 = v, dynamics.accel(x, v)
+        kx0, kv0 = v, dynamics.accel(x, v, 0.0)
         stats.evaluations += 1
         rejected_last = False
         while True:
@@ -137,7 +137,7 @@ class AdaptiveRK:
                         xs = xs + (step * a) * bx
                         vs = vs + (step * a) * bv
                 kx.append(vs)
-                kv.append(dynamics.accel(xs, vs))
+                kv.append(dynamics.accel(xs, vs, t + _C[s] * step))  # stage s at its node
             # Row 6 of A holds the 5th-order weights: (xs, vs) is the new state, stage 7 its derivative.
             stats.evaluations += 6
             ex = sum((step * e) * k for e, k in zip(_E, kx, strict=True) if e != 0.0)

@@ -74,7 +74,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cavity_env.physics.model import FloatArray, IntArray
+from cavity_env.arrays import FloatArray, IntArray
 
 PARALLEL_TOL = 1e-6
 """Angle (rad) below which a shaft counts as parallel to a face or an edge (a line contact).

@@ -2,7 +2,8 @@
 
 Every term is a pure function ``term(model, x, v) -> (B, N, 3)`` of positions and velocities
 (B, N, 3) in m and m/s, returning forces in N. :func:`total_force` sums the terms that are on in
-``model.terms`` (a term that is off is never evaluated) plus the external per-node forces;
+``model.terms`` (a term that is off is never evaluated), then the contact of the model's planes and
+tools (:func:`contact_force`; only where the model has them), plus the external per-node forces;
 :func:`acceleration` divides by the lumped masses and holds pinned vertices still.
 
 The fast kernel in :mod:`cavity_env.physics.kernels` must agree with these functions to round-off.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from cavity_env.arrays import FloatArray
+from cavity_env.physics.contact import plane_contact, tool_contact
 from cavity_env.physics.model import Model, signed_volume
 
 SHAPE_DAMPING_EPS = 1e-9
@@ -111,14 +113,89 @@ TERMS = {
 """Force term functions by the name of their switch in :class:`~cavity_env.physics.model.Terms`."""
 
 
-def total_force(model: Model, x: FloatArray, v: FloatArray, f_ext: FloatArray | None = None) -> FloatArray:
-    """Sum of the active force terms plus external forces ``f_ext`` (B, N, 3) or (N, 3), N."""
-    force = np.zeros_like(x) if f_ext is None else np.broadcast_to(f_ext, x.shape).astype(x.dtype)
-    for name in model.terms.names():
-        force = force + TERMS[name](model, x, v)
+def tool_motion(
+    model: Model, batch_size: int, tool_position: FloatArray | None, tool_velocity: FloatArray | None
+) -> tuple[FloatArray, FloatArray] | tuple[None, None]:
+    """The tools' tip centres and velocities as (B, T, 3) float64 arrays, checked against the model.
+
+    ``tool_position`` (B, T, 3) or broadcastable, m; ``tool_velocity`` likewise, m/s (None: at rest).
+    A model with tools needs a position; a model without tools takes none.
+    """
+    n_tools = model.n_tools
+    if n_tools == 0:
+        if tool_position is not None or tool_velocity is not None:
+            raise ValueError("tool_position/tool_velocity given, but the model has no tools (Model.tools)")
+        return None, None
+    shape = (batch_size, n_tools, 3)
+    if tool_position is None:
+        raise ValueError(
+            f"the model has {n_tools} tool(s): tool_position {shape} (m) is required (Control.tool_position)"
+        )
+    arrays = []
+    for name, value in (("tool_position", tool_position), ("tool_velocity", tool_velocity)):
+        if value is None:
+            arrays.append(np.zeros(shape))
+            continue
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != shape or not arr.flags.c_contiguous:
+            try:
+                arr = np.ascontiguousarray(np.broadcast_to(arr, shape))
+            except ValueError as err:
+                raise ValueError(f"{name}: shape {np.shape(value)} does not broadcast to {shape}") from err
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name}: must be finite")
+        arrays.append(arr)
+    return arrays[0], arrays[1]
+
+
+def contact_force(
+    model: Model,
+    x: FloatArray,
+    v: FloatArray,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
+) -> FloatArray:
+    """Contact forces on every vertex, (B, N, 3), N: the planes' (static), then the tools' at the tips
+    ``tool_position`` (B, T, 3), m, moving at ``tool_velocity`` (B, T, 3), m/s (None: at rest).
+
+    Zero for a model without contact. The law and the queries: :mod:`cavity_env.physics.contact`.
+    """
+    tips, tool_v = tool_motion(model, x.shape[0], tool_position, tool_velocity)
+    force = np.zeros_like(x)
+    if model.planes is not None:
+        force = force + plane_contact(model.planes, x, v)
+    if model.tools is not None and tips is not None and tool_v is not None:
+        force = force + tool_contact(model.contact_topology, model.tools, x, v, tips, tool_v).vertex_force
     return force
 
 
-def acceleration(model: Model, x: FloatArray, v: FloatArray, f_ext: FloatArray | None = None) -> FloatArray:
-    """Node accelerations ``F / m`` (B, N, 3), m/s^2; zero at pinned vertices."""
-    return total_force(model, x, v, f_ext) * model.inv_mass[:, None]
+def total_force(
+    model: Model,
+    x: FloatArray,
+    v: FloatArray,
+    f_ext: FloatArray | None = None,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
+) -> FloatArray:
+    """Sum of the active force terms, the contact forces and external forces ``f_ext`` (B, N, 3) or
+    (N, 3), N. ``tool_position``, ``tool_velocity`` (B, T, 3): the tools' pose and velocity now (a
+    model with tools needs the position; see :func:`contact_force`)."""
+    force = np.zeros_like(x) if f_ext is None else np.broadcast_to(f_ext, x.shape).astype(x.dtype)
+    for name in model.terms.names():
+        force = force + TERMS[name](model, x, v)
+    if model.has_contact or tool_position is not None or tool_velocity is not None:
+        force = force + contact_force(model, x, v, tool_position, tool_velocity)
+    return force
+
+
+def acceleration(
+    model: Model,
+    x: FloatArray,
+    v: FloatArray,
+    f_ext: FloatArray | None = None,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
+) -> FloatArray:
+    """Node accelerations ``F / m`` (B, N, 3), m/s^2; zero at pinned vertices (arguments of
+    :func:`total_force`)."""
+    return total_force(model, x, v, f_ext, tool_position, tool_velocity) * model.inv_mass[:, None]

@@ -112,7 +112,7 @@ class ImplicitEuler:
         free = np.repeat(~fixed_nodes, 3).astype(np.float64)  # 1 at free DOFs, 0 at pinned ones
         node_mass = np.asarray(dynamics.mass, dtype=np.float64)
         mass = np.repeat(node_mass, 3)
-        force = np.asarray(dynamics.accel(x, v), dtype=np.float64) * node_mass[:, None]
+        force = np.asarray(dynamics.accel(x, v, 0.0), dtype=np.float64) * node_mass[:, None]
         x_new, v_new = x.copy(), v.copy()
         stats = ImplicitStats()
         for b in range(x.shape[0]):

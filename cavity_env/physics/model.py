@@ -2,7 +2,9 @@
 
 A :class:`Model` holds everything that does not change during a simulation: topology, rest lengths,
 lumped masses, pinned vertices, the material constants of the paper (eq. 1-3), which force terms are
-on, and the virtual-node anchors of the shape-preserving springs (the rest positions). A
+on, the virtual-node anchors of the shape-preserving springs (the rest positions) and the static
+contact geometry (the kinematic tools' shapes and the planes; their motion is per-step
+:class:`~cavity_env.physics.simulator.Control`). A
 :class:`State` holds node positions and velocities for a batch of ``B`` environments that share one
 model.
 """
@@ -19,6 +21,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from cavity_env.arrays import FloatArray, IntArray
+from cavity_env.physics.contact import ContactTopology, Planes, Tools, contact_topology
 
 _DTYPES: dict[str, type[np.floating[Any]]] = {"float64": np.float64, "float32": np.float32}
 
@@ -133,6 +136,11 @@ class Model:
     """Which force terms are on."""
     dtype: str = "float64"
     """Floating-point precision of the simulation: "float64" (default) or "float32"."""
+    tools: Tools | None = None
+    """Rigid kinematic tools in contact with the surface (shapes and contact law), or None. Their pose
+    is not part of the model: :class:`~cavity_env.physics.simulator.Control` moves them each advance."""
+    planes: Planes | None = None
+    """Static half-space colliders in contact with every vertex (e.g. a table, the support), or None."""
 
     def __post_init__(self) -> None:
         if self.dtype not in _DTYPES:
@@ -170,6 +178,10 @@ class Model:
         object.__setattr__(self, "mass", _frozen(self.mass, fdt))
         object.__setattr__(self, "pinned", _frozen(self.pinned, np.bool_))
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+        if self.tools is not None and not isinstance(self.tools, Tools):
+            raise ValueError(f"Model.tools: {type(self.tools).__name__} is not a contact.Tools (or None)")
+        if self.planes is not None and not isinstance(self.planes, Planes):
+            raise ValueError(f"Model.planes: {type(self.planes).__name__} is not a contact.Planes (or None)")
 
     @classmethod
     def from_topology(cls, topology: TopologyLike, **params: Any) -> Model:
@@ -197,6 +209,22 @@ class Model:
     def n_edges(self) -> int:
         """Number of unique edges E."""
         return int(self.edges.shape[0])
+
+    @property
+    def n_tools(self) -> int:
+        """Number of kinematic tools T (0 without tools)."""
+        return 0 if self.tools is None else self.tools.n_tools
+
+    @property
+    def has_contact(self) -> bool:
+        """True when the model has tools or planes (contact is then part of every force evaluation)."""
+        return self.tools is not None or self.planes is not None
+
+    @cached_property
+    def contact_topology(self) -> ContactTopology:
+        """Feature adjacency of the surface for the tool-contact query (built on first use: only
+        models with tools ever need it)."""
+        return contact_topology(self.faces, self.n_vertices)
 
     @property
     def float_dtype(self) -> type[np.floating[Any]]:

@@ -7,6 +7,14 @@ period, and :meth:`Simulator.inspect` for the guard's verdict and the diagnostic
 the kernel's prepared arrays (:class:`cavity_env.physics.kernels.Prepared`); nothing is cached at
 module level.
 
+Contact: a model with tools or planes (:attr:`Model.tools`, :attr:`Model.planes`) has contact in every
+force evaluation of every stage, on both backends. The tools are kinematic: a :class:`Control` gives
+their tip centres at the start of the advance and a velocity held over it, so at time ``t`` into the
+advance they are at ``tool_position + t * tool_velocity``, continuous across substeps and stages
+(each stage evaluates contact at its own time). :meth:`Simulator.sense` is the force sensor on the
+instruments: the contact force and torque on each tool at a state and the pose the control gives at
+the end of the advance. Implicit Euler has no contact Jacobian and refuses models with contact.
+
 ``backend="numpy"`` runs the plain reference (:mod:`cavity_env.physics.forces` through a generic
 integrator); ``backend="numba"`` runs the fused fast kernel (:mod:`cavity_env.physics.kernels`), which
 implements the fixed-step explicit schemes; ``"auto"`` picks the kernel wherever it exists.
@@ -21,7 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.forces import acceleration
+from cavity_env.physics.contact import ToolContact, tool_contact
+from cavity_env.physics.forces import acceleration, tool_motion
 from cavity_env.physics.guard import DEFAULT_LIMITS, GuardLimits
 from cavity_env.physics.inspection import Inspection, inspect_state
 from cavity_env.physics.integrators import (
@@ -39,17 +48,39 @@ if TYPE_CHECKING:
 BACKENDS = ("auto", "numpy", "numba")
 
 
-def model_dynamics(model: Model, f_ext: FloatArray | None = None, pattern: Any = None) -> Dynamics:
+def model_dynamics(
+    model: Model,
+    f_ext: FloatArray | None = None,
+    pattern: Any = None,
+    *,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
+) -> Dynamics:
     """The model as a :class:`Dynamics` with external forces ``f_ext`` held constant.
 
-    ``pattern``: the model's Jacobian block pattern (:func:`~cavity_env.physics.jacobians.block_pattern`)
-    where the caller keeps one; else implicit Euler's linearisation builds it per call.
+    ``tool_position`` (B, T, 3), m, and ``tool_velocity`` (B, T, 3), m/s: the tools' tips at ``t = 0``
+    and their constant velocity; ``accel(x, v, t)`` evaluates contact with the tips at
+    ``tool_position + t * tool_velocity`` (a model with tools needs them). ``pattern``: the model's
+    Jacobian block pattern (:func:`~cavity_env.physics.jacobians.block_pattern`) where the caller keeps
+    one; else implicit Euler's linearisation builds it per call. A model with contact has no
+    linearisation (no contact Jacobian).
     """
+    if model.tools is not None and tool_position is None:
+        raise ValueError(
+            f"the model has {model.n_tools} tool(s): model_dynamics needs tool_position (B, T, 3), m"
+        )
+    p0 = None if tool_position is None else np.asarray(tool_position, dtype=np.float64)
+    tv = None
+    if p0 is not None:
+        tv = np.zeros_like(p0) if tool_velocity is None else np.asarray(tool_velocity, dtype=np.float64)
 
-    def accel(x: FloatArray, v: FloatArray) -> FloatArray:
-        return acceleration(model, x, v, f_ext)
+    def accel(x: FloatArray, v: FloatArray, t: float) -> FloatArray:
+        tips = None if p0 is None or tv is None else p0 + t * tv
+        return acceleration(model, x, v, f_ext, tips, tv)
 
     def linearize(x: FloatArray, v: FloatArray, b: int) -> Any:
+        if model.has_contact:
+            raise ValueError("implicit_euler: no contact Jacobian; a model with tools or planes needs rk4")
         from cavity_env.physics.jacobians import force_jacobians
 
         return force_jacobians(model, x[b], v[b], pattern)
@@ -77,6 +108,19 @@ class Control:
 
     f_ext: FloatArray | None = None
     """External per-vertex forces held over the advance, (B, N, 3) (or broadcastable), N; None = none."""
+    tool_position: FloatArray | None = None
+    """Tip centre of each tool at the start of the advance, (B, T, 3) (or broadcastable), m. Required
+    when the model has tools, refused when it has none."""
+    tool_velocity: FloatArray | None = None
+    """Velocity of each tool, constant over the advance, (B, T, 3) (or broadcastable), m/s; None = at
+    rest. At time ``t`` into the advance the tips are at ``tool_position + t * tool_velocity``."""
+
+    def tool_pose(self, t_s: float) -> FloatArray | None:
+        """Tip centres ``tool_position + t_s * tool_velocity`` at ``t_s`` s into the advance, or None."""
+        if self.tool_position is None:
+            return None
+        p0 = np.asarray(self.tool_position, dtype=np.float64)
+        return p0 if self.tool_velocity is None else p0 + t_s * np.asarray(self.tool_velocity, np.float64)
 
 
 NO_CONTROL = Control()
@@ -123,11 +167,25 @@ class Simulator:
             self.backend = "numpy"
             self.integrator_name = getattr(integrator, "name", type(integrator).__name__)
             self._instance = integrator
+        if model.has_contact and not INTEGRATORS[self._info_name(integrator)].explicit:
+            raise ValueError(
+                f"integrator {self.integrator_name!r} has no contact Jacobian: a model with tools or planes"
+                " needs an explicit integrator (rk4, semi_implicit_euler, explicit_euler, adaptive_rk)"
+            )
         self._inspect_backend = "numpy" if backend == "numpy" else "auto"
         self._prepared: Prepared | None = None
         self._pattern: Any = None
         # Only implicit Euler linearises; an instance of it is recognised by its class.
         self._linearizes = self.integrator_name in ("implicit_euler", "ImplicitEuler")
+
+    def _info_name(self, integrator: str | Integrator) -> str:
+        """The registry name of ``integrator`` (an instance: by its class, e.g. ImplicitEuler)."""
+        if isinstance(integrator, str):
+            return integrator
+        for name, info in INTEGRATORS.items():
+            if isinstance(info.factory, type) and isinstance(integrator, info.factory):
+                return name
+        return DEFAULT_INTEGRATOR  # an unknown instance: taken as explicit (it gets only accel)
 
     @property
     def prepared(self) -> Prepared:
@@ -155,7 +213,8 @@ class Simulator:
     def advance(self, state: State, control: Control = NO_CONTROL, substeps: int | None = None) -> State:
         """``state`` advanced by ``substeps`` (default: the bound count) steps under ``control``.
 
-        Returns a new :class:`State`; the input is not modified.
+        Returns a new :class:`State`; the input is not modified. The tools move as ``control`` says
+        over the whole advance: step ``k`` runs from ``t = k dt_s``.
         """
         n = self.substeps if substeps is None else int(substeps)
         if n < 1:
@@ -165,16 +224,66 @@ class Simulator:
         v = np.array(state.v, dtype=dtype, order="C", copy=True)
         f_ext = control.f_ext
         f = None if f_ext is None else np.ascontiguousarray(np.broadcast_to(f_ext, x.shape), dtype=dtype)
+        tips, tool_v = tool_motion(self.model, x.shape[0], control.tool_position, control.tool_velocity)
         if self.backend == "numba":
             from cavity_env.physics import kernels
 
-            kernels.advance(self.prepared, x, v, f, self.dt_s, n, self.integrator_name)
+            kernels.advance(
+                self.prepared,
+                x,
+                v,
+                f,
+                self.dt_s,
+                n,
+                self.integrator_name,
+                tool_position=tips,
+                tool_velocity=tool_v,
+            )
             return State(x=x, v=v)
         integrate = self._instance or make_integrator(self.integrator_name, **self.options)
-        dyn = model_dynamics(self.model, f, self.jacobian_pattern if self._linearizes else None)
-        for _ in range(n):
-            x, v = integrate(dyn, x, v, self.dt_s)
+        dyn = model_dynamics(
+            self.model,
+            f,
+            self.jacobian_pattern if self._linearizes else None,
+            tool_position=tips,
+            tool_velocity=tool_v,
+        )
+        for k in range(n):
+            x, v = integrate(dyn.shifted(k * self.dt_s), x, v, self.dt_s)
         return State(x=x, v=v)
+
+    def sense(self, state: State, control: Control = NO_CONTROL, substeps: int | None = None) -> ToolContact:
+        """The force sensor on the instruments: contact on each tool at ``state``, with the tools where
+        ``control`` puts them at the end of an advance of ``substeps`` (default: the bound count) steps.
+
+        Call it with the state :meth:`advance` returned and the control it ran under. Returns a
+        :class:`~cavity_env.physics.contact.ToolContact`: ``tool_force`` (B, T, 3), N, the net contact
+        force on each tool (minus what the tool applies to the surface); ``tool_torque`` (B, T, 3),
+        N m, about the tip centre; ``penetration`` (B, T), m; ``vertex_force`` (B, N, 3), N, the tools'
+        contact on each vertex (planes not included). A model without tools reads T = 0.
+        """
+        n = self.substeps if substeps is None else int(substeps)
+        x = np.ascontiguousarray(state.x, dtype=self.model.float_dtype)
+        v = np.ascontiguousarray(state.v, dtype=self.model.float_dtype)
+        b = x.shape[0]
+        tools = self.model.tools
+        if tools is None:
+            tool_motion(self.model, b, control.tool_position, control.tool_velocity)  # refuses poses
+            out = np.result_type(x.dtype, np.float32)
+            return ToolContact(
+                np.zeros(x.shape, out),
+                np.zeros((b, 0, 3), out),
+                np.zeros((b, 0, 3), out),
+                np.zeros((b, 0), out),
+            )
+        p0, tool_v = tool_motion(self.model, b, control.tool_position, control.tool_velocity)
+        assert p0 is not None and tool_v is not None
+        tips = p0 + (n * self.dt_s) * tool_v
+        if self.backend == "numba":
+            from cavity_env.physics import kernels
+
+            return kernels.sense(self.prepared, x, v, tips, tool_v)
+        return tool_contact(self.model.contact_topology, tools, x, v, tips, tool_v)
 
     def inspect(self, state: State) -> Inspection:
         """The guard's verdict and the diagnostics of ``state`` (one pass, on this backend)."""

@@ -5,6 +5,17 @@ of the mass-weighted stiffness, with that mode's damping rate ``c``) and returns
 ``h`` for which the integrator's amplification matrix on ``q'' + c q' + omega^2 q = 0`` has spectral
 radius <= 1. The guard flags environments whose state is non-finite or blown up; it never clamps or
 repairs anything.
+
+Contact (a model with tools or planes) is one more spring at every free vertex, as
+:func:`cavity_env.physics.contact.contact_stiffness` says: the law's effective stiffness
+``e k delta^(e - 1)`` and damping at a stated reference penetration :func:`reference_penetration`
+(the deepest the scene allows: by default the smallest tool radius, past which the tool's centre
+has crossed the surface), added isotropically to each free vertex's stiffness and damping, once for
+the tools' law and once for the planes' (a vertex may touch a tool and a plane at once). Isotropic
+and at every vertex: an upper bound on any set of contacts with one tool contact and one plane
+contact per vertex. The regularised friction is a damper too, ``mu f_n / v_eps`` at zero slip, and
+a stiff one where ``v_eps`` is small: its most damped mode is checked beside the stiffest
+(:attr:`TopMode.also`). :func:`max_tool_speed` states the speed up to which a tool cannot tunnel.
 """
 
 from __future__ import annotations
@@ -17,7 +28,20 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from cavity_env.physics.contact import ContactLaw, contact_damping, contact_stiffness
 from cavity_env.physics.model import Model
+
+PLANE_PENETRATION_EDGES = 0.25
+"""Reference penetration of a model with planes and no tools, in mean rest edge lengths: a vertex a
+quarter of an edge below a plane has visibly gone through it."""
+
+TUNNEL_PENETRATION_FRACTION = 0.5
+""":func:`max_tool_speed` stops a face within this fraction of the tool's radius (a margin of half a
+radius before the tool's centre would reach the surface)."""
+
+TUNNEL_STEP_FRACTION = 0.5
+""":func:`max_tool_speed` lets a tool move at most this fraction of its radius per step (a quarter per
+RK4 half-step), so every stage sees the contact build up."""
 
 
 @dataclass(frozen=True)
@@ -28,6 +52,8 @@ class TopMode:
     """Angular frequency, rad/s."""
     damping_rate: float
     """Modal damping rate c in ``q'' + c q' + omega^2 q = 0``, 1/s."""
+    also: tuple[TopMode, ...] = ()
+    """Further modes the step must keep stable too: with contact friction, the most damped mode."""
 
     @property
     def damping_ratio(self) -> float:
@@ -52,8 +78,52 @@ def _edge_blocks(model: Model, coeff: float) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n3, n3))
 
 
-def top_mode(model: Model) -> TopMode:
-    """Highest mode of the model linearised at rest (free vertices only)."""
+def reference_penetration(model: Model, max_penetration_m: float | None = None) -> float:
+    """Penetration at which the stable-step estimate evaluates the contact stiffness, m.
+
+    ``max_penetration_m`` if given; else the smallest tool radius (deeper, the tool's centre is past the
+    surface: it has tunnelled); else, planes only, :data:`PLANE_PENETRATION_EDGES` mean rest edge lengths.
+    """
+    if max_penetration_m is not None:
+        if not (math.isfinite(max_penetration_m) and max_penetration_m > 0.0):
+            raise ValueError(f"max_penetration_m: {max_penetration_m!r} must be finite and > 0")
+        return float(max_penetration_m)
+    if model.tools is not None:
+        return float(np.min(model.tools.radius_m))
+    return PLANE_PENETRATION_EDGES * float(np.mean(model.rest_length))
+
+
+def _laws(model: Model) -> list[ContactLaw]:
+    return [x.law for x in (model.tools, model.planes) if x is not None]
+
+
+def contact_coefficients(model: Model, max_penetration_m: float | None = None) -> tuple[float, float]:
+    """Per-vertex contact stiffness (N/m) and damping (N s/m) the estimate adds, at the reference
+    penetration: the sum over the tools' and the planes' laws of ``contact_stiffness`` and of
+    ``contact_damping`` plus the friction's ``mu f_n / v_eps``. (0, 0) without contact."""
+    if not model.has_contact:
+        return 0.0, 0.0
+    depth = reference_penetration(model, max_penetration_m)
+    k = c = 0.0
+    for law in _laws(model):
+        k += float(contact_stiffness(law, depth))
+        normal = law.stiffness * depth**law.exponent
+        c += float(contact_damping(law, depth)) + law.friction * normal / law.slip_velocity
+    return k, c
+
+
+def _top_pair(a: sp.csr_matrix) -> tuple[float, NDArray[np.float64]]:
+    """Largest eigenvalue of the symmetric ``a`` and its unit eigenvector."""
+    if a.shape[0] <= 600:
+        vals, vecs = np.linalg.eigh(a.toarray())
+        return float(vals[-1]), vecs[:, -1]
+    vals, vecs = spla.eigsh(a, k=1, which="LA", tol=1e-8)
+    return float(vals[0]), vecs[:, 0]
+
+
+def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
+    """Highest mode of the model linearised at rest (free vertices only), contact included at the
+    reference penetration (:func:`reference_penetration`; ``max_penetration_m`` overrides it)."""
     terms = model.terms
     n3 = 3 * model.n_vertices
     stiffness = sp.csr_matrix((n3, n3))
@@ -68,6 +138,10 @@ def top_mode(model: Model) -> TopMode:
         damping = damping + model.kd_shape * eye
     if terms.node_damping:
         damping = damping + model.gamma * eye
+    k_contact, c_contact = contact_coefficients(model, max_penetration_m)
+    if model.has_contact:
+        stiffness = stiffness + k_contact * eye
+        damping = damping + c_contact * eye
     free = np.repeat(~np.asarray(model.pinned), 3)
     inv_sqrt_m = 1.0 / np.sqrt(np.repeat(model.mass.astype(np.float64), 3))[free]
     scale = sp.diags(inv_sqrt_m)
@@ -75,20 +149,46 @@ def top_mode(model: Model) -> TopMode:
     c = scale @ damping[free][:, free] @ scale
     if a.nnz == 0:
         return TopMode(omega=0.0, damping_rate=float(c.diagonal().max(initial=0.0)))
-    if a.shape[0] <= 600:
-        vals, vecs = np.linalg.eigh(a.toarray())
-        lam, phi = vals[-1], vecs[:, -1]
-    else:
-        vals, vecs = spla.eigsh(a, k=1, which="LA", tol=1e-8)
-        lam, phi = vals[0], vecs[:, 0]
+    lam, phi = _top_pair(a)
+    volume_gain = 0.0
     if terms.volume and model.bulk_modulus_pa > 0.0:
         # The volume term adds a rank-1 stiffness K/V_t g g^T; its Rayleigh quotient on phi bounds it.
         from cavity_env.physics.forces import volume_gradient
 
         g = volume_gradient(model, model.rest_positions[None].astype(np.float64))[0].reshape(-1)[free]
         g = g * inv_sqrt_m
-        lam = lam + model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
-    return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)))
+        volume_gain = model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
+    also: tuple[TopMode, ...] = ()
+    if c_contact > 0.0:
+        rate, psi = _top_pair(c)
+        also = (TopMode(omega=math.sqrt(max(float(psi @ (a @ psi)) + volume_gain, 0.0)), damping_rate=rate),)
+    lam = lam + volume_gain
+    return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)), also=also)
+
+
+def max_tool_speed(model: Model, dt_s: float) -> float:
+    """Speed up to which a tool cannot tunnel through a free part of the surface at step ``dt_s``, m/s.
+
+    The smallest of, over the tools: the speed whose kinetic energy relative to the heaviest free face
+    (a hit at its centre shares the force equally, so the face moves as one mass) the law absorbs
+    before the penetration reaches :data:`TUNNEL_PENETRATION_FRACTION` of the radius,
+    ``sqrt(2 k d^(e + 1) / ((e + 1) m_face))`` with ``d = fraction * r``; and the speed that moves the
+    tool :data:`TUNNEL_STEP_FRACTION` of its radius per step. Springs only help (they resist the dent).
+    The pinned region cannot move and stops nothing: a tool driven into it goes through at any speed.
+    ``inf`` without tools.
+    """
+    if model.tools is None:
+        return math.inf
+    law = model.tools.law
+    free_faces = ~np.any(np.asarray(model.pinned)[model.faces], axis=1)
+    masses = model.mass.astype(np.float64)[model.faces].sum(axis=1)
+    m_face = float(np.max(masses[free_faces])) if np.any(free_faces) else float(np.max(masses))
+    out = math.inf
+    for r in model.tools.radius_m:
+        d = TUNNEL_PENETRATION_FRACTION * float(r)
+        energy = 2.0 * law.stiffness * d ** (law.exponent + 1.0) / ((law.exponent + 1.0) * m_face)
+        out = min(out, math.sqrt(energy), TUNNEL_STEP_FRACTION * float(r) / float(dt_s))
+    return out
 
 
 def amplification(name: str, h: float, omega: float, c: float) -> NDArray[np.float64] | None:
@@ -111,16 +211,21 @@ def amplification(name: str, h: float, omega: float, c: float) -> NDArray[np.flo
 
 def _stable(name: str, h: float, mode: TopMode) -> bool:
     g = amplification(name, h, mode.omega, mode.damping_rate)
-    return g is None or float(np.max(np.abs(np.linalg.eigvals(g)))) <= 1.0 + 1e-12
+    ok = g is None or float(np.max(np.abs(np.linalg.eigvals(g)))) <= 1.0 + 1e-12
+    return ok and all(_stable(name, h, other) for other in mode.also)
 
 
-def stable_dt(model: Model, integrator: str, mode: TopMode | None = None) -> float:
+def stable_dt(
+    model: Model, integrator: str, mode: TopMode | None = None, max_penetration_m: float | None = None
+) -> float:
     """Largest stable step of ``integrator`` for ``model``'s top mode, s (``inf`` if unbounded).
 
-    0 when no step of at least ``1e-5 / max(omega, c)`` is stable (undamped explicit Euler: none is).
+    Contact included (see the module docstring; ``max_penetration_m`` as in :func:`top_mode`, used
+    only when ``mode`` is not given). 0 when no step of at least ``1e-5 / max(omega, c)`` is stable
+    (undamped explicit Euler: none is).
     """
-    mode = top_mode(model) if mode is None else mode
-    rate = max(mode.omega, mode.damping_rate)
+    mode = top_mode(model, max_penetration_m) if mode is None else mode
+    rate = max([mode.omega, mode.damping_rate, *(m for o in mode.also for m in (o.omega, o.damping_rate))])
     if rate == 0.0 or amplification(integrator, 1.0, 1.0, 0.0) is None:
         return math.inf
     # Probe far enough from h = 0 that growth is resolvable: undamped explicit Euler exceeds 1 by

@@ -12,6 +12,13 @@ diagnostics (:func:`cavity_env.physics.inspect_state`). Each takes a :class:`Pre
 Force terms, update formulas, constants rounded to the model dtype and the ``SHAPE_DAMPING_EPS``
 convention are the reference's; only the order of floating-point sums differs (round-off).
 
+Contact (a model with tools or planes): every stage's force evaluation adds the planes' and the tools'
+contact through the compiled queries of :mod:`cavity_env.physics.kernels._contact`, with the tips at
+the stage's time (:mod:`cavity_env.physics.kernels._coupled`); :func:`sense` reads the contact on each
+tool. Contact models always run the **scalar** layout (one environment at a time, environments spread
+over threads): the contact query walks features by index, which has nothing to vectorise across lanes.
+A model without contact compiles and runs exactly the code it did before contact existed.
+
 Layout (measured on 2 cores, ``benchmarks/results/physics.md``; :func:`layout` tells which one a batch
 gets):
 
@@ -41,14 +48,17 @@ times the data per pass. float32 halves the bytes and doubles the vector width.
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Any
+from types import SimpleNamespace
+from typing import Any, cast
 
 import numba as nb
 import numpy as np
 
 from cavity_env.arrays import FloatArray
+from cavity_env.physics.contact import ContactTopology, ToolContact
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS
-from cavity_env.physics.kernels import _core, _inspect
+from cavity_env.physics.kernels import _contact, _core, _inspect
+from cavity_env.physics.kernels._notice import notify_compile
 from cavity_env.physics.model import Model
 
 SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
@@ -118,6 +128,75 @@ class Prepared:
         self._lane_data: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._scratch: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         self._steps: tuple[float, FloatArray] = (float("nan"), np.zeros(4, dtype=dt))
+        self._contact_scratch: dict[int, tuple[Any, ...]] = {}
+
+    @cached_property
+    def contact_static(self) -> tuple[Any, ...]:
+        """The model's contact arrays as the kernel reads them (``_coupled``'s first seven entries);
+        empty stand-ins for what the model lacks (tools or planes), so one specialisation serves all."""
+        model = self.model
+        flags = np.array([model.tools is not None, model.planes is not None], dtype=np.bool_)
+        if model.planes is not None:
+            planes = (model.planes.point_m, model.planes.normal, model.planes.law.as_array())
+        else:
+            planes = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(5))
+        if model.tools is not None:
+            topo = _contact.pack_topology(model.contact_topology)
+            tools = _contact.pack_tools(model.tools)
+            law = model.tools.law.as_array()
+        else:
+            empty2, empty1 = np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+            topo = (empty2, empty2, empty2, empty2, np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))
+            topo += (np.zeros((0, 2), np.int64), np.zeros(1, np.int64), empty1, empty1, np.zeros(1, np.int64))
+            topo += (empty1,)
+            tools = (np.zeros(0), np.zeros(0), np.zeros((0, 3)))
+            law = np.zeros(5)
+        return (flags, *planes, topo, tools, law)
+
+    def contact_work(self, slots: int) -> tuple[Any, ...]:
+        """Per-thread work arrays of the contact query for ``slots`` threads (kept for the next call):
+        the stacked scratch, tips at the stage time (T, 3), the tools' force, torque and penetration."""
+        if slots not in self._contact_scratch:
+            model = self.model
+            t = model.n_tools
+            if model.tools is not None:
+                one = _contact.make_scratch(model.contact_topology, model.n_tools)
+            else:  # never read (the tool branch is off): empty arrays of the right kinds
+                empty = SimpleNamespace(faces=np.zeros((0, 3)), edges=np.zeros((0, 2)), n_vertices=0)
+                one = _contact.make_scratch(cast(ContactTopology, empty), 1)
+            scratch = tuple(np.array(np.broadcast_to(a, (slots, *a.shape)), order="C") for a in one)
+            self._contact_scratch[slots] = (
+                scratch,
+                np.zeros((slots, t, 3)),
+                np.zeros((slots, t, 3)),
+                np.zeros((slots, t, 3)),
+                np.zeros((slots, t)),
+            )
+        return self._contact_scratch[slots]
+
+    def contact_tuple(
+        self, tool_position: FloatArray | None, tool_velocity: FloatArray | None, dt: float, slots: int
+    ) -> tuple[Any, ...] | None:
+        """The kernel's contact tuple (``_coupled``) for one call, or None for a model without contact.
+
+        ``tool_position``, ``tool_velocity``: (B, T, 3) float64, checked by the caller (None without
+        tools: empty stand-ins).
+        """
+        if not self.model.has_contact:
+            return None
+        if tool_position is None or tool_velocity is None:
+            if self.model.tools is not None:
+                raise ValueError(
+                    f"kernels: the model has {self.model.n_tools} tool(s): tool_position is required"
+                )
+            tool_position = tool_velocity = np.zeros((1, 0, 3))
+        scratch, *work = self.contact_work(slots)
+        flags, point, normal, plane_law, topo, tools, tool_law = self.contact_static
+        tstep = np.array([dt, 0.5 * dt])
+        out = (flags, point, normal, plane_law, *topo, *tools, tool_law)
+        out += (np.ascontiguousarray(tool_position, dtype=np.float64),)
+        out += (np.ascontiguousarray(tool_velocity, dtype=np.float64), tstep, *scratch, *work)
+        return out
 
     @cached_property
     def rest_volume6(self) -> float:
@@ -127,7 +206,9 @@ class Prepared:
         """
         rest_x = np.ascontiguousarray(self.rest[None])
         at_rest = np.empty((1, 5))
-        _inspect.inspect_serial(rest_x, np.zeros_like(rest_x), *self.inspect_args, at_rest)
+        args = (rest_x, np.zeros_like(rest_x), *self.inspect_args, at_rest)
+        notify_compile(_inspect.inspect_serial, args, (rest_x.dtype.char,))
+        _inspect.inspect_serial(*args)
         return float(at_rest[0, _inspect.VOLUME6])
 
     def model_tuple(self, lanes: int, has_f: bool) -> tuple[Any, ...]:
@@ -171,9 +252,10 @@ def prepare(model: Model | Prepared) -> Prepared:
 
 
 def layout(model: Model, batch_size: int, threads: int | None = None) -> tuple[str, int, int]:
-    """``(name, chunks, lanes)`` that :func:`advance` uses for ``batch_size`` environments."""
+    """``(name, chunks, lanes)`` that :func:`advance` uses for ``batch_size`` environments (a model with
+    contact: always the scalar layout)."""
     threads = nb.get_num_threads() if threads is None else threads
-    if -(-batch_size // threads) < MIN_LANES:
+    if model.has_contact or -(-batch_size // threads) < MIN_LANES:
         return "scalar", min(batch_size, threads), 1
     bytes_per_lane = _core.N_BUFFERS * 3 * model.n_vertices * np.dtype(model.float_dtype).itemsize
     most = MAX_LANES if MAX_LANES * bytes_per_lane <= CHUNK_BYTES else MIN_LANES
@@ -202,8 +284,15 @@ def advance(
     integrator: str,
     *,
     flush_denormals: bool = FLUSH_DENORMALS,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
 ) -> None:
-    """Advance ``x``, ``v`` (B, N, 3) in place by ``substeps`` steps of ``dt`` s under constant ``f``."""
+    """Advance ``x``, ``v`` (B, N, 3) in place by ``substeps`` steps of ``dt`` s under constant ``f``.
+
+    A model with tools needs ``tool_position`` (B, T, 3), m, the tips at the start, and
+    ``tool_velocity`` (B, T, 3), m/s, float64: at time ``t`` into the call they are at
+    ``tool_position + t * tool_velocity``.
+    """
     scheme = SCHEMES.get(integrator)
     if scheme is None:
         raise ValueError(f"kernels: no kernel for integrator {integrator!r}; have {sorted(SCHEMES)}")
@@ -212,12 +301,14 @@ def advance(
     _check(model, x, v, f)
     if not (x.flags.writeable and v.flags.writeable):
         raise ValueError("kernels: x and v must be writeable")
+    tool_position, tool_velocity = _tool_arrays(model, x.shape[0], tool_position, tool_velocity)
     threads = nb.get_num_threads() if x.shape[0] > 1 else 1
     name, chunks, lanes = layout(model, x.shape[0], threads)
     slots = min(chunks, threads)  # buffers per thread, not per chunk: chunks beyond threads queue
     bufs, small = prep.scratch(slots, lanes)
+    contact = prep.contact_tuple(tool_position, tool_velocity, float(dt), slots)
     run = _core.run_parallel if slots > 1 else _core.run_serial
-    run(
+    args = (
         x,
         v,
         prep.no_force if f is None else f,
@@ -230,11 +321,46 @@ def advance(
         bufs,
         small,
         None if name == "lanes" else 1,
+        contact,
+    )
+    notify_compile(run, args, (x.dtype.char, name, contact is None))
+    run(*args)
+
+
+def _tool_arrays(
+    model: Model, batch: int, tool_position: FloatArray | None, tool_velocity: FloatArray | None
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """The tools' start tips and velocities as C-contiguous (B, T, 3) float64 (None without tools)."""
+    if model.tools is None:
+        if tool_position is not None or tool_velocity is not None:
+            raise ValueError("kernels: tool_position/tool_velocity given, but the model has no tools")
+        return None, None
+    shape = (batch, model.n_tools, 3)
+    if tool_position is None:
+        raise ValueError(f"kernels: the model has {model.n_tools} tool(s): tool_position {shape} is required")
+    return _c64(tool_position, shape), np.zeros(shape) if tool_velocity is None else _c64(
+        tool_velocity, shape
     )
 
 
-def forces(model: Model | Prepared, x: FloatArray, v: FloatArray, f: FloatArray | None = None) -> FloatArray:
-    """Total force (B, N, 3) in N as the kernel computes it (for tests against ``total_force``)."""
+def _c64(a: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """``a`` as a C-contiguous float64 array of ``shape`` (as it is when it already is one)."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, np.float64), shape))
+
+
+def forces(
+    model: Model | Prepared,
+    x: FloatArray,
+    v: FloatArray,
+    f: FloatArray | None = None,
+    *,
+    tool_position: FloatArray | None = None,
+    tool_velocity: FloatArray | None = None,
+) -> FloatArray:
+    """Total force (B, N, 3) in N as the kernel computes it (for tests against ``total_force``), with
+    the tools (if any) at ``tool_position`` (B, T, 3), m, moving at ``tool_velocity`` (B, T, 3), m/s."""
     prep = prepare(model)
     model = prep.model
     fdt = model.float_dtype
@@ -242,9 +368,10 @@ def forces(model: Model | Prepared, x: FloatArray, v: FloatArray, f: FloatArray 
     v = np.ascontiguousarray(v, dtype=fdt)
     f = None if f is None else np.ascontiguousarray(np.broadcast_to(f, x.shape), dtype=fdt)
     _check(model, x, v, f)
+    tool_position, tool_velocity = _tool_arrays(model, x.shape[0], tool_position, tool_velocity)
     bufs, small = prep.scratch(1, 1)
     out = np.empty_like(x)
-    _core.forces(
+    args = (
         x,
         v,
         prep.no_force if f is None else f,
@@ -253,8 +380,44 @@ def forces(model: Model | Prepared, x: FloatArray, v: FloatArray, f: FloatArray 
         bufs[0],
         small[0],
         out,
+        prep.contact_tuple(tool_position, tool_velocity, 0.0, 1),
     )
+    notify_compile(_core.forces, args, (x.dtype.char, args[-1] is None))
+    _core.forces(*args)
     return out
+
+
+def sense(
+    model: Model | Prepared,
+    x: FloatArray,
+    v: FloatArray,
+    tool_position: FloatArray,
+    tool_velocity: FloatArray,
+) -> ToolContact:
+    """Contact on each tool at ``x``, ``v`` (B, N, 3) with the tips at ``tool_position`` (B, T, 3), m,
+    moving at ``tool_velocity`` (B, T, 3), m/s: the compiled twin of
+    :func:`cavity_env.physics.contact.tool_contact` on the prepared arrays (one env at a time)."""
+    prep = prepare(model)
+    model = prep.model
+    if model.tools is None:
+        raise ValueError("kernels.sense: the model has no tools")
+    _check(model, x, v, None)
+    p0, tool_v = _tool_arrays(model, x.shape[0], tool_position, tool_velocity)
+    b, t = x.shape[0], model.n_tools
+    out_f, out_tf = np.zeros(x.shape), np.zeros((b, t, 3))
+    out_tt, out_pen = np.zeros((b, t, 3)), np.zeros((b, t))
+    _, _, _, _, topo, tools, law = prep.contact_static
+    scratch = _core_slot(prep.contact_work(1)[0])
+    args = (x, v, p0, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen)
+    notify_compile(_contact.tool_contact_batch, args, (x.dtype.char,))
+    _contact.tool_contact_batch(*args)
+    dtype = np.result_type(x.dtype, np.float32)
+    return ToolContact(*(a.astype(dtype, copy=False) for a in (out_f, out_tf, out_tt, out_pen)))
+
+
+def _core_slot(stacked: tuple[Any, ...]) -> tuple[Any, ...]:
+    """Slot 0 of a stacked contact scratch."""
+    return tuple(a[0] for a in stacked)
 
 
 INSPECT_PARALLEL_FROM = 8
@@ -274,7 +437,9 @@ def inspect(model: Model | Prepared, x: FloatArray, v: FloatArray) -> dict[str, 
     out = np.empty((x.shape[0], 5))
     parallel = x.shape[0] >= INSPECT_PARALLEL_FROM and nb.get_num_threads() > 1
     run = _inspect.inspect_parallel if parallel else _inspect.inspect_serial
-    run(x, v, *prep.inspect_args, out)
+    args = (x, v, *prep.inspect_args, out)
+    notify_compile(run, args, (x.dtype.char,))
+    run(*args)
     radius = model.bounding_radius
     return {
         "finite": out[:, _inspect.FINITE],

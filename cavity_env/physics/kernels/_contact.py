@@ -9,13 +9,35 @@ functions *add* vertex forces into the caller's buffer.
 
 Per tool: a broad phase, then faces (line-contact pieces and point candidates), edges (pieces and point
 contacts), faces again (point contacts, unless on the seam of an edge piece), vertices, and the pieces
-with their shares. Broad phase: any point of a triangle lies within its longest edge of each of its
-vertices, so a feature within ``r`` of the shaft has all its vertices within ``r + rho`` of it (``rho``
-the longest edge of the surface, one pass over the edges per state). One pass over the vertices per
-tool finds them; only the faces and edges all of whose vertices are within reach, and those vertices,
-are tested. Cheaper than face-vs-tool bounding spheres (no per-face square root, no pass over all faces
-per tool), conservative like them, so the result is the reference's, summed in another order. Face
-frames (normal, in-plane edge normals) are computed on demand, once per state.
+with their shares. Face frames (normal, in-plane edge normals) are computed on demand, once per state.
+
+Broad phase, in two levels, both conservative (a feature within ``r`` of the shaft always passes), so
+the result is the reference's, summed in another order:
+
+- *A cached list per tool* (rebuilt rarely). At a reference state ``x_ref`` with the tip at ``p_ref``
+  it keeps the faces whose bounding sphere (centroid ``c_f``, radius ``rho_f`` = farthest vertex) lies
+  within ``r + margin`` of the shaft, with their edges and vertices. While every vertex is within
+  ``D`` of ``x_ref`` and the tip within ``d`` of ``p_ref`` with ``D + d <= margin``, a face within
+  ``r`` of the shaft now was within ``r + rho_f + D + d`` of it then (move each point of the face and
+  of the shaft back), so it is on the list. One pass over the vertices per call measures ``D`` (shared
+  by the tools); a call that finds a tool's bound broken rebuilds every tool's list from the current
+  state (passes over all faces, edges and vertices). Margin: :data:`CACHE_MARGIN` of the tool radius
+  plus the mean face radius. The rebuild also keeps the tool's *clearance*, the least
+  ``|c_f - shaft| - r - rho_f`` (at most the margin): while ``D + d`` is below it no face can be within
+  ``r``, and the tool is skipped outright. Inside the fused kernel's stages a list lasts for many
+  stages; a fresh scratch or another environment's state simply rebuilds.
+- *Cheap tests per listed feature* on the current state: a face passes when its current centroid is
+  within ``r + rho_f + 2 D`` of the shaft (``rho_f`` from the reference state grows by at most ``2 D``)
+  and the shaft comes within ``r`` of its plane (unnormalised normal: no root, no division) and, for a
+  ball, its centre projects into the face (three cross-product signs: a face point contact needs the
+  centre in the face's open prism); an edge
+  when it is within ``r`` of a ball tool (point-segment distance) or its midpoint within
+  ``r + L_ref / 2 + 2 D`` of a shaft; a vertex when it is within ``r``. Each is implied by the feature
+  being within ``r``, with a relative slack of :data:`SLACK` for round-off.
+
+The lists are in ascending feature index and filtering keeps that order, so the contacts are applied in
+an order that depends only on which features touch: whatever the cache held, the same contacts sum to
+the same bits (batched equals single, cached equals fresh).
 """
 
 from __future__ import annotations
@@ -49,7 +71,17 @@ N_FRAME = 16
 # Scratch tuple (see make_scratch). Stamp columns hold the counter value of the tool query that set them,
 # so nothing is cleared between tools or states.
 FRAME, FSIG, PIECES, VSTAMP, FSTAMP, ESTAMP, CAND_V, CAND_F, CAND_E, CAND_P, COUNTER = range(11)
+# The broad phase's cache (see the module docstring): reference positions, face radii and edge half
+# lengths there, per tool (valid, p_ref, margin) and its lists of faces, edges and vertices with counts.
+X_REF, F_RADIUS, E_HALF, T_CACHE, LIST_F, LIST_E, LIST_V, LIST_N = range(11, 19)
 SEEN, PIECE = 0, 1
+VALID, P_REF, MARGIN, CLEAR = 0, 1, 4, 5
+CACHE_MARGIN = 0.5
+"""Margin of the cached lists, in (tool radius + mean face radius): larger lists, rarer rebuilds."""
+SLACK = 1e-6
+"""Relative slack on every broad-phase radius, far above the round-off of the distances it compares."""
+DEFAULT_TOOLS = 8
+"""Tools a :func:`make_scratch` scratch caches lists for unless told otherwise."""
 # Topology tuple (see pack_topology).
 FACES, SLOT_LO, SLOT_HI, FACE_EDGES, EDGES, EDGE_FACES, EDGE_SLOTS, VE_PTR, VE, VNBR, VF_PTR, VF = range(12)
 
@@ -140,7 +172,7 @@ def face_frame(x, faces, slot_lo, slot_hi, frame, f, stamp):  # type: ignore[no-
         frame[f, READY] = stamp
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
 def hunt_crossley(law, delta, rate):  # type: ignore[no-untyped-def]
     """Normal force ``max(0, k delta^e (1 + c delta_dot))``, N (Hunt & Crossley 1975)."""
     d = max(delta, 0.0)
@@ -197,7 +229,7 @@ def _edge_at(x, edges, edge_faces, edge_slots, frame, e, p0, a, pf, r, sigma):  
     return wedge, li, lj, point, n, dist
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
 def _apply(v, i0, i1, i2, lam, point, n, delta, weight, law, tool, outs):  # type: ignore[no-untyped-def]
     """The law at one contact: barycentric shares to vertices i0..i2, minus the sum to the tool.
 
@@ -296,46 +328,169 @@ def _edge_sigma(x, edges, e, p0, a, length):  # type: ignore[no-untyped-def]
     return par, sig, stretch
 
 
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _to_shaft2(pt, p0, a, length):  # type: ignore[no-untyped-def]
+    """Squared distance from the point ``pt`` to the shaft segment ``p0 + [0, length] a``."""
+    d = _sub(pt, _add(p0, _scale(min(max(_dot(_sub(pt, p0), a), 0.0), length), a)))
+    return _dot(d, d)
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _outside(xa, xb, nrm, nn, q):  # type: ignore[no-untyped-def]
+    """Whether ``q`` projects clearly outside the edge ``xa -> xb`` of a counter-clockwise face with
+    unnormalised normal ``nrm`` (``nn = |nrm|^2``): beyond a relative slack of :data:`SLACK`."""
+    e, d = _sub(xb, xa), _sub(q, xa)
+    side = _dot(nrm, _cross(e, d))
+    return side < 0.0 and side * side > SLACK * SLACK * nn * _dot(e, e) * _dot(d, d)
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _over(x0, x1, x2, nrm, nn, q):  # type: ignore[no-untyped-def]
+    """Whether a ball's centre ``q`` may lie over the face (in its open prism, up to the slack)."""
+    return not (_outside(x0, x1, nrm, nn, q) or _outside(x1, x2, nrm, nn, q) or _outside(x2, x0, nrm, nn, q))
+
+
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def _candidates(x, topo, scratch, stamp, p0, a, length, reach2):  # type: ignore[no-untyped-def]
-    """Broad phase: vertices within sqrt(reach2) of the shaft, the faces and edges all of whose vertices
-    are, each once. Returns their counts (lists in scratch)."""
-    vstamp, fstamp, estamp = scratch[VSTAMP], scratch[FSTAMP], scratch[ESTAMP]
-    cand_v, cand_f, cand_e = scratch[CAND_V], scratch[CAND_F], scratch[CAND_E]
-    faces = topo[FACES]
-    ve_ptr, ve, vnbr, vf_ptr, vf = topo[VE_PTR], topo[VE], topo[VNBR], topo[VF_PTR], topo[VF]
-    n_v = n_f = n_e = 0
-    for vi in range(x.shape[0]):
-        xv = _row(x, vi)
-        d = _sub(xv, _add(p0, _scale(min(max(_dot(_sub(xv, p0), a), 0.0), length), a)))
-        if _dot(d, d) <= reach2:
-            vstamp[vi] = stamp
-            cand_v[n_v] = vi
-            n_v += 1
-    for m in range(n_v):
-        vi = cand_v[m]
-        for k in range(vf_ptr[vi], vf_ptr[vi + 1]):
-            f = vf[k]
-            if fstamp[f, SEEN] != stamp:
+def _rebuild(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
+    """Every tool's cached lists from the current state ``x`` and tips (see the module docstring)."""
+    radius, length_t, axis = tools
+    faces, face_edges, edges = topo[FACES], topo[FACE_EDGES], topo[EDGES]
+    x_ref, f_radius, e_half, cache = scratch[X_REF], scratch[F_RADIUS], scratch[E_HALF], scratch[T_CACHE]
+    list_f, list_e, list_v, list_n = scratch[LIST_F], scratch[LIST_E], scratch[LIST_V], scratch[LIST_N]
+    vstamp, fstamp, estamp, counter = scratch[VSTAMP], scratch[FSTAMP], scratch[ESTAMP], scratch[COUNTER]
+    for i in range(x.shape[0]):
+        for k in range(3):
+            x_ref[i, k] = x[i, k]
+    mean_radius = 0.0
+    for f in range(faces.shape[0]):
+        x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
+        c = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
+        d0, d1, d2 = _sub(x0, c), _sub(x1, c), _sub(x2, c)
+        f_radius[f] = np.sqrt(max(_dot(d0, d0), _dot(d1, d1), _dot(d2, d2)))
+        mean_radius += f_radius[f]
+    mean_radius /= max(faces.shape[0], 1)
+    for e in range(edges.shape[0]):
+        d = _sub(_row(x, edges[e, 1]), _row(x, edges[e, 0]))
+        e_half[e] = 0.5 * np.sqrt(_dot(d, d))
+    for t in range(radius.shape[0]):
+        counter[0] += 1
+        stamp = counter[0]
+        r, length = np.float64(radius[t]), np.float64(length_t[t])
+        p0, a = _row(tip, t), _row(axis, t)
+        margin = CACHE_MARGIN * (r + mean_radius)
+        clear = margin
+        n_f = 0
+        for f in range(faces.shape[0]):
+            c = _scale(
+                1.0 / 3.0, _add(_add(_row(x, faces[f, 0]), _row(x, faces[f, 1])), _row(x, faces[f, 2]))
+            )
+            reach = (r + f_radius[f] + margin) * (1.0 + SLACK)
+            dist2 = _to_shaft2(c, p0, a, length)
+            if dist2 <= reach * reach:
+                clear = min(clear, (np.sqrt(dist2) - r - f_radius[f]) * (1.0 - SLACK) - SLACK * reach)
+                list_f[t, n_f] = f
+                n_f += 1
                 fstamp[f, SEEN] = stamp
-                if (
-                    vstamp[faces[f, 0]] == stamp
-                    and vstamp[faces[f, 1]] == stamp
-                    and vstamp[faces[f, 2]] == stamp
-                ):
-                    cand_f[n_f] = f
-                    n_f += 1
-        for k in range(ve_ptr[vi], ve_ptr[vi + 1]):
-            e = ve[k]
-            if estamp[e, SEEN] != stamp:
-                estamp[e, SEEN] = stamp
-                if vstamp[vnbr[k]] == stamp:
-                    cand_e[n_e] = e
-                    n_e += 1
+                for k in range(3):
+                    vstamp[faces[f, k]] = stamp
+                    estamp[face_edges[f, k], SEEN] = stamp
+        n_e = n_v = 0
+        for e in range(edges.shape[0]):
+            if estamp[e, SEEN] == stamp:
+                list_e[t, n_e] = e
+                n_e += 1
+        for i in range(x.shape[0]):
+            if vstamp[i] == stamp:
+                list_v[t, n_v] = i
+                n_v += 1
+        list_n[t, 0], list_n[t, 1], list_n[t, 2] = n_f, n_e, n_v
+        cache[t, VALID] = 1.0
+        cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2] = p0[0], p0[1], p0[2]
+        cache[t, MARGIN] = margin
+        cache[t, CLEAR] = clear
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _refresh(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
+    """The largest vertex displacement ``D`` from the cache's reference state (0 after a rebuild), with
+    the lists rebuilt first wherever a tool's bound ``D + d <= margin`` is broken or was never set."""
+    n_tools = tools[0].shape[0]
+    if n_tools > scratch[T_CACHE].shape[0]:
+        raise ValueError("tool_contact_env: more tools than the scratch caches (make_scratch n_tools)")
+    x_ref, cache = scratch[X_REF], scratch[T_CACHE]
+    d2 = 0.0
+    for i in range(x.shape[0]):
+        d = _sub(_row(x, i), _row(x_ref, i))
+        d2 = max(d2, _dot(d, d))
+    disp = np.sqrt(d2)
+    ok = True
+    for t in range(n_tools):
+        dt = _sub(_row(tip, t), (cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2]))
+        if not (cache[t, VALID] == 1.0 and disp + np.sqrt(_dot(dt, dt)) <= cache[t, MARGIN]):
+            ok = False
+    if ok:
+        return disp
+    _rebuild(x, tip, topo, tools, scratch)
+    return 0.0
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no-untyped-def]
+    """Tool ``t``'s cached features that pass the sphere tests on the current state (see the module
+    docstring), in ascending index. Returns their counts (lists in scratch)."""
+    faces, edges = topo[FACES], topo[EDGES]
+    f_radius, e_half = scratch[F_RADIUS], scratch[E_HALF]
+    list_f, list_e, list_v, list_n = scratch[LIST_F], scratch[LIST_E], scratch[LIST_V], scratch[LIST_N]
+    cand_v, cand_f, cand_e = scratch[CAND_V], scratch[CAND_F], scratch[CAND_E]
+    grow = 2.0 * disp
+    r2 = r * r * (1.0 + SLACK) ** 2
+    capsule = length > 0.0
+    n_f = n_e = n_v = 0
+    cache = scratch[T_CACHE]
+    moved = _sub(p0, (cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2]))
+    if disp + np.sqrt(_dot(moved, moved)) < cache[t, CLEAR]:  # no face can be within r: none touches
+        return n_v, n_f, n_e
+    for m in range(list_n[t, 0]):
+        f = list_f[t, m]
+        x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
+        c = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
+        reach = (r + f_radius[f] + grow) * (1.0 + SLACK)
+        if _to_shaft2(c, p0, a, length) <= reach * reach:
+            # and the shaft within r of the face's plane (unnormalised normal: no root, no division)
+            nrm = _cross(_sub(x1, x0), _sub(x2, x0))
+            c0 = _dot(_sub(p0, x0), nrm)
+            cf = c0 + length * _dot(a, nrm) if capsule else c0
+            near = min(abs(c0), abs(cf))
+            nn = _dot(nrm, nrm)
+            if (c0 * cf <= 0.0 or near * near <= r2 * nn) and (capsule or _over(x0, x1, x2, nrm, nn, p0)):
+                cand_f[n_f] = f
+                n_f += 1
+    for m in range(list_n[t, 1]):
+        e = list_e[t, m]
+        xi, xj = _row(x, edges[e, 0]), _row(x, edges[e, 1])
+        if capsule:  # the midpoint's sphere
+            mid = _scale(0.5, _add(xi, xj))
+            reach = (r + e_half[e] + grow) * (1.0 + SLACK)
+            passes = _to_shaft2(mid, p0, a, length) <= reach * reach
+        else:  # a ball: its exact distance to the segment
+            ed = _sub(xj, xi)
+            ee = _dot(ed, ed)
+            u = min(max(_dot(_sub(p0, xi), ed) / ee, 0.0), 1.0) if ee > 0.0 else 0.0
+            d = _sub(p0, _add(xi, _scale(u, ed)))
+            passes = _dot(d, d) <= r2
+        if passes:
+            cand_e[n_e] = e
+            n_e += 1
+    reach = r * (1.0 + SLACK)
+    for m in range(list_n[t, 2]):
+        i = list_v[t, m]
+        if _to_shaft2(_row(x, i), p0, a, length) <= reach * reach:
+            cand_v[n_v] = i
+            n_v += 1
     return n_v, n_f, n_e
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
 def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen):  # type: ignore[no-untyped-def]
     """One environment: add the tools' contact forces into ``out_f`` (N, 3); write ``out_tf``, ``out_tt``
     (T, 3) (force and torque about the tip on each tool) and ``out_pen`` (T,) (deepest penetration).
@@ -344,9 +499,8 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
     ``tools`` from :func:`pack_tools`, ``law`` (5,) from ``ContactLaw.as_array``, ``scratch`` from
     :func:`make_scratch`. Any float dtype; arithmetic in float64.
 
-    Broad phase: any point of a triangle lies within its longest edge of each of its vertices, so a
-    feature within ``r`` of the shaft has all its vertices within ``r + rho`` of it, ``rho`` the longest
-    edge of the surface. Only those vertices, and the faces and edges around them, are visited.
+    Broad phase: the cached lists and sphere tests of the module docstring; ``scratch`` carries the
+    cache from call to call (any state may follow any other: a broken bound rebuilds).
     """
     radius, length_t, axis = tools
     frame, fsig, pieces, fstamp, estamp = (
@@ -369,11 +523,7 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
     outs = (out_f, out_tf, out_tt, out_pen)
     counter[0] += 1
     frame_stamp = np.float64(counter[0])  # frames computed for this state carry it
-    rho2 = 0.0
-    for e in range(edges.shape[0]):
-        d = _sub(_row(x, edges[e, 1]), _row(x, edges[e, 0]))
-        rho2 = max(rho2, _dot(d, d))
-    rho = np.sqrt(rho2)
+    disp = _refresh(x, tip, topo, tools, scratch)
     for t in range(radius.shape[0]):
         counter[0] += 1
         stamp = counter[0]
@@ -386,8 +536,7 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
         for k in range(3):
             out_tf[t, k] = 0.0
             out_tt[t, k] = 0.0
-        reach = (r + rho) * (1.0 + 1e-6)
-        n_v, n_f, n_e = _candidates(x, topo, scratch, stamp, p0, a, length, reach * reach)
+        n_v, n_f, n_e = _candidates(x, topo, scratch, t, p0, a, length, r, disp)
         for m in range(n_f):
             face_frame(x, faces, slot_lo, slot_hi, frame, cand_f[m], frame_stamp)
         n_pieces = n_points = 0
@@ -511,8 +660,20 @@ def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_
     """Every environment of a batch in turn: ``out_f`` (B, N, 3) is zeroed and filled, tools as above."""
     for b in range(x.shape[0]):
         out_f[b] = 0.0
-        outs = (out_f[b], out_tf[b], out_tt[b], out_pen[b])
-        tool_contact_env(x[b], v[b], tip[b], tool_v[b], topo, tools, law, scratch, *outs)
+        tool_contact_env(
+            x[b],
+            v[b],
+            tip[b],
+            tool_v[b],
+            topo,
+            tools,
+            law,
+            scratch,
+            out_f[b],
+            out_tf[b],
+            out_tt[b],
+            out_pen[b],
+        )
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -569,10 +730,12 @@ def pack_tools(tools: Tools) -> tuple[FloatArray, FloatArray, FloatArray]:
     )
 
 
-def make_scratch(topo: ContactTopology) -> tuple[Any, ...]:
-    """Work arrays of :func:`tool_contact_env` for one topology: reusable across calls and states (stamps,
-    nothing to clear), one per thread."""
+def make_scratch(topo: ContactTopology, n_tools: int = DEFAULT_TOOLS) -> tuple[Any, ...]:
+    """Work arrays of :func:`tool_contact_env` for one topology and up to ``n_tools`` tools: reusable
+    across calls and states (stamps, nothing to clear; the broad phase's cache checks itself), one per
+    thread."""
     n_faces, n_edges, n_vertices = topo.faces.shape[0], topo.edges.shape[0], topo.n_vertices
+    n_tools = max(int(n_tools), 1)
     return (
         np.zeros((n_faces, N_FRAME)),  # FRAME
         np.zeros(n_faces),  # FSIG: shaft parameter of each face's point candidate
@@ -585,6 +748,14 @@ def make_scratch(topo: ContactTopology) -> tuple[Any, ...]:
         np.zeros(n_edges, np.int64),  # CAND_E
         np.zeros(n_faces, np.int64),  # CAND_P: faces with a point contact
         np.zeros(1, np.int64),  # COUNTER
+        np.zeros((n_vertices, 3)),  # X_REF: the broad phase's reference state
+        np.zeros(n_faces),  # F_RADIUS: bounding radius of each face there
+        np.zeros(n_edges),  # E_HALF: half length of each edge there
+        np.zeros((n_tools, 6)),  # T_CACHE: valid, tip there, margin, clearance
+        np.zeros((n_tools, n_faces), np.int64),  # LIST_F
+        np.zeros((n_tools, n_edges), np.int64),  # LIST_E
+        np.zeros((n_tools, n_vertices), np.int64),  # LIST_V
+        np.zeros((n_tools, 3), np.int64),  # LIST_N: counts
     )
 
 
@@ -608,7 +779,7 @@ def tool_contact(
         pack_topology(topo),
         pack_tools(tools),
         tools.law.as_array(),
-        make_scratch(topo),
+        make_scratch(topo, tools.n_tools),
         out_f,
         out_tf,
         out_tt,

@@ -10,9 +10,14 @@ A type rather than a closure constant, because numba cannot cache closures that 
 
 Per stage, the edge, volume and eq. 3 damping loops add into ``force``; one flat loop over all
 ``3 N L`` values then adds the per-vertex terms, applies the update and zeroes ``force`` for the next
-stage. Those flat loops are bound by L2 bandwidth, not arithmetic, hence few passes. The same arithmetic
-runs in the same order in both layouts, without fast-math, so every environment gets bit-identical
-results whichever path and lane it runs in. Formulas: :mod:`cavity_env.physics.forces` and
+stage. Those flat loops are bound by L2 bandwidth, not arithmetic, hence few passes. Contact (a model
+with tools or planes) is added after the internal forces of every stage by
+:func:`cavity_env.physics.kernels._coupled.add_contact` at the stage's time (RK4: t0, t0 + h/2,
+t0 + h/2, t0 + h with t0 = k h for step k; the Euler schemes at t0), one environment at a time; the
+last argument ``contact`` is ``None`` for a model without contact, and numba prunes every contact
+branch from that specialisation, so it compiles to the code it compiled to before contact existed.
+The same arithmetic runs in the same order in both layouts, without fast-math, so every environment
+gets bit-identical results whichever path and lane it runs in. Formulas: :mod:`cavity_env.physics.forces` and
 :mod:`cavity_env.physics.integrators`.
 """
 
@@ -23,6 +28,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from cavity_env.physics.kernels._coupled import TSTEP, add_contact, env_contact
 from cavity_env.physics.kernels._fpenv import FTZ_DAZ, get_mxcsr, set_mxcsr
 
 OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
@@ -190,8 +196,11 @@ def total(f, f0, x, v, rest, on, par):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes):  # type: ignore[no-untyped-def]
-    """``nsub`` steps of one chunk in place, with the update formulas of integrators.py."""
+def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  # type: ignore[no-untyped-def]
+    """``nsub`` steps of one chunk in place, with the update formulas of integrators.py.
+
+    ``contact``: one environment's contact tuple (``_coupled.env_contact``, scalar layout), or None.
+    """
     h, half_h, h_sixth, two = steps[0], steps[1], steps[2], steps[3]
     par, flags = mdl[PAR], mdl[FLAGS]
     force, grad, xs, vs = bufs[FORCE], bufs[GRAD], bufs[XS], bufs[VS]
@@ -204,8 +213,10 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes):  # type: ig
     on = (flags[5], flags[1], flags[3])
     vpar = (par[2], par[4])
     of[:] = zero
-    for _ in range(nsub):
+    for it in range(nsub):
         add_internal(x, v, mdl, force, grad, small, lanes)
+        if contact is not None:
+            add_contact(x, v, contact, it * contact[TSTEP][0], force)
         if scheme == 0:  # explicit Euler: both updates from the old state
             for q in range(size):
                 a = total(of[q], f0f[q], xf[q], vf[q], rf[q], on, vpar) * im[q]
@@ -228,6 +239,8 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes):  # type: ig
             for stage in range(2):
                 c = half_h if stage == 0 else h
                 add_internal(xs, vs, mdl, force, grad, small, lanes)
+                if contact is not None:
+                    add_contact(xs, vs, contact, it * contact[TSTEP][0] + contact[TSTEP][1], force)
                 for q in range(size):
                     a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                     of[q] = zero
@@ -236,6 +249,8 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes):  # type: ig
                     xsf[q] = xf[q] + c * vsf[q]
                     vsf[q] = vf[q] + c * a
             add_internal(xs, vs, mdl, force, grad, small, lanes)
+            if contact is not None:
+                add_contact(xs, vs, contact, it * contact[TSTEP][0] + contact[TSTEP][0], force)
             for q in range(size):
                 a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                 of[q] = zero
@@ -252,8 +267,12 @@ def constant_force(f, has_f, b, mg, out, lane):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lanes):  # type: ignore[no-untyped-def]
-    """Advance environments ``first, ...`` of the batch (B, N, 3) through one chunk of buffers."""
+def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lanes, contact, slot):  # type: ignore[no-untyped-def]
+    """Advance environments ``first, ...`` of the batch (B, N, 3) through one chunk of buffers.
+
+    ``contact``: the batch's contact tuple or None; only the one-lane layout takes one (``slot``: the
+    thread's work arrays in it).
+    """
     n = x.shape[1]
     if lanes is None:  # copy the lanes in; spare lanes idle at rest under gravity
         xl, vl, f0 = bufs[X], bufs[V], bufs[F0]
@@ -266,7 +285,7 @@ def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lane
                 for k in range(3):
                     xl[i, k, lane] = x[b, i, k] if b < x.shape[0] else rest[i, k, lane]
                     vl[i, k, lane] = v[b, i, k] if b < x.shape[0] else 0.0
-        advance(xl, vl, f0, mdl, scheme, steps, nsub, bufs, small, lanes)
+        advance(xl, vl, f0, mdl, scheme, steps, nsub, bufs, small, lanes, None)
         for lane in range(min(nl, x.shape[0] - first)):
             for i in range(n):
                 for k in range(3):
@@ -276,23 +295,27 @@ def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lane
         constant_force(f, has_f, first, mdl[MG], bufs[F0], 0)
         xb = x[first].reshape((n, 3, 1))
         vb = v[first].reshape((n, 3, 1))
-        advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes)
+        if contact is None:
+            advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes, None)
+        else:
+            env = env_contact(contact, first, slot)
+            advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes, env)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def run_serial(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes):  # type: ignore[no-untyped-def]
+def run_serial(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes, contact):  # type: ignore[no-untyped-def]
     """Every chunk on the calling thread."""
     old = get_mxcsr()
     if ftz:
         set_mxcsr(old | FTZ_DAZ)
     per = 1 if lanes is not None else bufs.shape[4]
     for first in range(0, x.shape[0], per):
-        run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[0], small[0], first, lanes)
+        run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[0], small[0], first, lanes, contact, 0)
     set_mxcsr(old)
 
 
 @nb.njit(parallel=True, **OPTIONS)  # type: ignore[misc]
-def run_parallel(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes):  # type: ignore[no-untyped-def]
+def run_parallel(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lanes, contact):  # type: ignore[no-untyped-def]
     """Work split over ``bufs.shape[0]`` slots, one per thread with its own buffers, statically.
 
     One-lane layout: slot s runs a contiguous run of environments. Lanes: slot s runs chunks s,
@@ -307,16 +330,17 @@ def run_parallel(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lan
         if lanes is None:
             nl = bufs.shape[4]
             for c in range(s, (nenv + nl - 1) // nl, slots):
-                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], c * nl, lanes)
+                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], c * nl, lanes, None, s)
         else:
             for b in range(s * nenv // slots, (s + 1) * nenv // slots):
-                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], b, lanes)
+                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], b, lanes, contact, s)
         set_mxcsr(old)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def forces(x, v, f, has_f, mdl, bufs, small, out):  # type: ignore[no-untyped-def]
-    """Total force of every environment (one-lane layout) into ``out`` (B, N, 3)."""
+def forces(x, v, f, has_f, mdl, bufs, small, out, contact):  # type: ignore[no-untyped-def]
+    """Total force of every environment (one-lane layout) into ``out`` (B, N, 3); ``contact``: the
+    batch's contact tuple (tools at their start poses) or None."""
     n = x.shape[1]
     size = 3 * n
     force, f0 = bufs[FORCE], bufs[F0]
@@ -330,6 +354,8 @@ def forces(x, v, f, has_f, mdl, bufs, small, out):  # type: ignore[no-untyped-de
         xb = x[b].reshape((n, 3, 1))
         vb = v[b].reshape((n, 3, 1))
         add_internal(xb, vb, mdl, force, bufs[GRAD], small, 1)
+        if contact is not None:
+            add_contact(xb, vb, env_contact(contact, b, 0), 0.0, force)
         xf, vf, of, f0f, ob = (
             xb.reshape(size),
             vb.reshape(size),

@@ -1,0 +1,133 @@
+"""Contact inside the fused kernel's force evaluation: the contact tuple and the per-stage call.
+
+A model with tools or planes passes the fused kernel (:mod:`cavity_env.physics.kernels._core`) a
+*contact tuple* (indexed by the constants below); a model without contact passes ``None``, and numba
+prunes every contact branch from that specialisation at compile time, so it runs the code it ran
+before contact existed. Per stage, after the internal forces, :func:`add_contact` adds the planes'
+forces and the tools' (with the tips at the stage's time) into the stage force, through the per-env
+queries of :mod:`cavity_env.physics.kernels._contact`. One environment at a time, in its ``(N, 3)``
+rows (the scalar layout): contact models never take the lanes layout.
+
+Batch-level tuple (:meth:`cavity_env.physics.kernels.Prepared.contact_tuple`, flat): switches (tools,
+planes), plane points, normals and law, contact topology, tools and their law, tips at the start of
+the advance and tool velocities (B, T, 3), the step ``(h, h / 2)`` in float64, and per-thread work
+arrays (scratch with a leading slot axis, tips at the stage time, the tools' force, torque and
+penetration). :func:`env_contact` slices it for environment ``b`` on slot ``s``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba as nb
+
+from cavity_env.physics.kernels._contact import plane_contact_env, tool_contact_env
+
+OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+"""As the other kernels: no fastmath (see :data:`cavity_env.physics.kernels._core.OPTIONS`)."""
+
+# The environment's tuple (env_contact): topology, tools and scratch nested as the queries take them.
+(
+    FLAGS,
+    P_POINT,
+    P_NORMAL,
+    P_LAW,
+    TOPO,
+    TOOLS,
+    T_LAW,
+    TIP0,
+    TOOL_V,
+    TSTEP,
+    SCRATCH,
+    TIP,
+    T_FORCE,
+    T_TORQUE,
+    T_PEN,
+) = range(15)
+HAS_TOOLS, HAS_PLANES = 0, 1
+# The batch's tuple is flat (numba's parallel loops take no nested tuples of arrays): the same entries
+# with the topology (12 arrays), the tools (3) and the scratch (11, each with a leading slot axis)
+# spliced in.
+# Batch slots: 0-3 as above, 4-15 topology, 16-18 tools, 19 their law, 20 tips at the start (B, T, 3),
+# 21 tool velocities (B, T, 3), 22 the step, 23-41 scratch (``_contact.make_scratch``, slot axis
+# first), 42-45 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T).
+B_LENGTH = 46
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def env_contact(c, b, s):  # type: ignore[no-untyped-def]
+    """The contact tuple of environment ``b`` (its tips and velocities) on slot ``s`` (its work arrays),
+    from the batch's flat tuple ``c``."""
+    # Literal indices: a heterogeneous tuple takes no computed ones.
+    topo = (c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15])
+    scratch = (
+        c[23][s],
+        c[24][s],
+        c[25][s],
+        c[26][s],
+        c[27][s],
+        c[28][s],
+        c[29][s],
+        c[30][s],
+        c[31][s],
+        c[32][s],
+        c[33][s],
+        c[34][s],
+        c[35][s],
+        c[36][s],
+        c[37][s],
+        c[38][s],
+        c[39][s],
+        c[40][s],
+        c[41][s],
+    )
+    return (
+        c[FLAGS],
+        c[P_POINT],
+        c[P_NORMAL],
+        c[P_LAW],
+        topo,
+        (c[16], c[17], c[18]),
+        c[19],
+        c[20][b],
+        c[21][b],
+        c[22],
+        scratch,
+        c[42][s],
+        c[43][s],
+        c[44][s],
+        c[45][s],
+    )
+
+
+@nb.njit(**OPTIONS)  # type: ignore[misc]
+def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
+    """Add the contact forces of one environment at time ``t`` s into ``force``.
+
+    ``x``, ``v``, ``force``: (N, 3, 1) (the scalar layout); ``c`` from :func:`env_contact`. The tips are
+    ``tip0 + t * tool_v``, the reference's expression, so both evaluate the same poses to the bit.
+    """
+    n = x.shape[0]
+    x2, v2, f2 = x.reshape((n, 3)), v.reshape((n, 3)), force.reshape((n, 3))
+    flags = c[FLAGS]
+    if flags[HAS_PLANES]:
+        plane_contact_env(x2, v2, c[P_POINT], c[P_NORMAL], c[P_LAW], f2)
+    if flags[HAS_TOOLS]:
+        tip, tip0, tool_v = c[TIP], c[TIP0], c[TOOL_V]
+        for i in range(tip.shape[0]):
+            for k in range(3):
+                tip[i, k] = tip0[i, k] + t * tool_v[i, k]
+        tool_contact_env(
+            x2,
+            v2,
+            tip,
+            tool_v,
+            c[TOPO],
+            c[TOOLS],
+            c[T_LAW],
+            c[SCRATCH],
+            f2,
+            c[T_FORCE],
+            c[T_TORQUE],
+            c[T_PEN],
+        )
