@@ -555,7 +555,10 @@ def warmup_variants() -> list[tuple[str, Callable[[], None]]]:
 
 def cmd_warmup(args: argparse.Namespace) -> int:
     """``warmup``: compile (or load from numba's cache) every kernel variant, with progress on stderr."""
+    from cavity_env.physics.kernels import _notice
+
     _log(WARMUP_NOTICE)
+    _notice.already_said()  # the physics layer's own first-compile notice would repeat ours
     started = time.perf_counter()
     variants = warmup_variants()
     for i, (label, run) in enumerate(variants, 1):

@@ -57,3 +57,8 @@ def notify_compile(dispatcher: Any, args: tuple[Any, ...], key: Hashable) -> Non
     if will_compile(dispatcher, args):
         _state["printed"] = True
         print(MESSAGE, file=sys.stderr, flush=True)
+
+
+def already_said() -> None:
+    """Count the notice as printed: a caller that announces compilation itself (``cavity-env warmup``)."""
+    _state["printed"] = True
