@@ -483,3 +483,40 @@ def test_the_compile_notice_is_printed_once_and_only_when_compiling(tmp_path: Pa
         assert err.getvalue() == ""
     finally:
         _notice._state.update(saved)
+
+
+def test_a_kernel_recompiles_when_a_file_it_calls_into_changes(tmp_path: Path) -> None:
+    """numba alone re-checks only the caller's own file; the kernels' cache locators stamp every kernel
+    source, so an edit to a callee in another file recompiles the caller."""
+    from cavity_env.physics.kernels import _cache, _contact
+
+    for fn in (_core.run_serial, _core.run_parallel, _contact.tool_contact_batch):
+        assert isinstance(fn._cache._impl.locator, _cache.LOCATORS)
+    assert {p.name for p in _cache.SOURCES} >= {"_core.py", "_coupled.py", "_contact.py", "contact.py"}
+    callee = "import numba\n\n@numba.njit(cache=True)\ndef g(x):\n    return x + {}\n"
+    (tmp_path / "callee.py").write_text(callee.format(1))
+    (tmp_path / "caller.py").write_text(
+        "import numba\nfrom callee import g\n\n@numba.njit(cache=True)\ndef f(x):\n    return 2 * g(x)\n"
+    )
+    script = textwrap.dedent(
+        """
+        import sys
+        from pathlib import Path
+        from cavity_env.physics.kernels import _cache
+        _cache.KERNELS_DIR = Path(sys.argv[1]).resolve()
+        _cache.SOURCES = tuple(sorted(_cache.KERNELS_DIR.glob("*.py")))
+        sys.path.insert(0, sys.argv[1])
+        import caller
+        print(caller.f(1))
+        """
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+
+    def run() -> str:
+        args = [sys.executable, "-c", script, str(tmp_path)]
+        return subprocess.run(args, capture_output=True, text=True, env=env, check=True).stdout.strip()
+
+    assert run() == "4"
+    assert run() == "4"  # from the cache
+    (tmp_path / "callee.py").write_text(callee.format(100))
+    assert run() == "202"  # numba's own locator would still print 4

@@ -57,9 +57,11 @@ import numpy as np
 from cavity_env.arrays import FloatArray
 from cavity_env.physics.contact import ContactTopology, ToolContact
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS
-from cavity_env.physics.kernels import _contact, _core, _inspect
+from cavity_env.physics.kernels import _cache, _contact, _core, _coupled, _inspect
 from cavity_env.physics.kernels._notice import notify_compile
 from cavity_env.physics.model import Model
+
+_cache.register()  # no-op: importing _cache (first, above) registered numba's kernel-cache locators
 
 SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
 """Integrators the kernel implements, by name -> scheme code."""
@@ -196,6 +198,8 @@ class Prepared:
         out = (flags, point, normal, plane_law, *topo, *tools, tool_law)
         out += (np.ascontiguousarray(tool_position, dtype=np.float64),)
         out += (np.ascontiguousarray(tool_velocity, dtype=np.float64), tstep, *scratch, *work)
+        if len(out) != _coupled.B_LENGTH:  # the layout _coupled.env_contact reads by literal index
+            raise AssertionError(f"kernels: contact tuple of {len(out)}, expected {_coupled.B_LENGTH}")
         return out
 
     @cached_property

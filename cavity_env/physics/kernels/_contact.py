@@ -32,8 +32,10 @@ the result is the reference's, summed in another order:
   ball, its centre projects into the face (three cross-product signs: a face point contact needs the
   centre in the face's open prism); an edge
   when it is within ``r`` of a ball tool (point-segment distance) or its midpoint within
-  ``r + L_ref / 2 + 2 D`` of a shaft; a vertex when it is within ``r``. Each is implied by the feature
-  being within ``r``, with a relative slack of :data:`SLACK` for round-off.
+  ``r + L_ref / 2 + 2 D`` of a shaft; a vertex when it is within ``r``. The vertices go first: their
+  distances screen the faces and edges before any of that (a feature within ``r`` has every vertex
+  within ``r`` plus its longest edge, which grows by at most ``2 D``). Each test is implied by the
+  feature being within ``r``, with a relative slack of :data:`SLACK` for round-off.
 
 The lists are in ascending feature index and filtering keeps that order, so the contacts are applied in
 an order that depends only on which features touch: whatever the cache held, the same contacts sum to
@@ -73,10 +75,10 @@ N_FRAME = 16
 FRAME, FSIG, PIECES, VSTAMP, FSTAMP, ESTAMP, CAND_V, CAND_F, CAND_E, CAND_P, COUNTER = range(11)
 # The broad phase's cache (see the module docstring): reference positions, face radii and edge half
 # lengths there, per tool (valid, p_ref, margin) and its lists of faces, edges and vertices with counts.
-X_REF, F_RADIUS, E_HALF, T_CACHE, LIST_F, LIST_E, LIST_V, LIST_N = range(11, 19)
+X_REF, F_RADIUS, E_HALF, T_CACHE, LIST_F, LIST_E, LIST_V, LIST_N, F_LONG, V_DIST2 = range(11, 21)
 SEEN, PIECE = 0, 1
 VALID, P_REF, MARGIN, CLEAR = 0, 1, 4, 5
-CACHE_MARGIN = 0.5
+CACHE_MARGIN = 0.25
 """Margin of the cached lists, in (tool radius + mean face radius): larger lists, rarer rebuilds."""
 SLACK = 1e-6
 """Relative slack on every broad-phase radius, far above the round-off of the distances it compares."""
@@ -361,12 +363,15 @@ def _rebuild(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
     for i in range(x.shape[0]):
         for k in range(3):
             x_ref[i, k] = x[i, k]
+    f_long = scratch[F_LONG]
     mean_radius = 0.0
     for f in range(faces.shape[0]):
         x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
         c = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
         d0, d1, d2 = _sub(x0, c), _sub(x1, c), _sub(x2, c)
         f_radius[f] = np.sqrt(max(_dot(d0, d0), _dot(d1, d1), _dot(d2, d2)))
+        e0, e1, e2 = _sub(x1, x0), _sub(x2, x1), _sub(x0, x2)
+        f_long[f] = np.sqrt(max(_dot(e0, e0), _dot(e1, e1), _dot(e2, e2)))
         mean_radius += f_radius[f]
     mean_radius /= max(faces.shape[0], 1)
     for e in range(edges.shape[0]):
@@ -439,7 +444,7 @@ def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no
     """Tool ``t``'s cached features that pass the sphere tests on the current state (see the module
     docstring), in ascending index. Returns their counts (lists in scratch)."""
     faces, edges = topo[FACES], topo[EDGES]
-    f_radius, e_half = scratch[F_RADIUS], scratch[E_HALF]
+    f_radius, e_half, f_long, vd2 = scratch[F_RADIUS], scratch[E_HALF], scratch[F_LONG], scratch[V_DIST2]
     list_f, list_e, list_v, list_n = scratch[LIST_F], scratch[LIST_E], scratch[LIST_V], scratch[LIST_N]
     cand_v, cand_f, cand_e = scratch[CAND_V], scratch[CAND_F], scratch[CAND_E]
     grow = 2.0 * disp
@@ -450,8 +455,19 @@ def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no
     moved = _sub(p0, (cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2]))
     if disp + np.sqrt(_dot(moved, moved)) < cache[t, CLEAR]:  # no face can be within r: none touches
         return n_v, n_f, n_e
+    # Vertices first: their distances also screen the faces and edges (a feature within r has every
+    # vertex within r + its longest edge, which grows by at most 2 D).
+    for m in range(list_n[t, 2]):
+        i = list_v[t, m]
+        vd2[i] = _to_shaft2(_row(x, i), p0, a, length)
+        if vd2[i] <= r2:
+            cand_v[n_v] = i
+            n_v += 1
     for m in range(list_n[t, 0]):
         f = list_f[t, m]
+        reach = (r + f_long[f] + grow) * (1.0 + SLACK)
+        if max(vd2[faces[f, 0]], vd2[faces[f, 1]], vd2[faces[f, 2]]) > reach * reach:
+            continue
         x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
         c = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
         reach = (r + f_radius[f] + grow) * (1.0 + SLACK)
@@ -467,6 +483,9 @@ def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no
                 n_f += 1
     for m in range(list_n[t, 1]):
         e = list_e[t, m]
+        reach = (r + 2.0 * e_half[e] + grow) * (1.0 + SLACK)
+        if max(vd2[edges[e, 0]], vd2[edges[e, 1]]) > reach * reach:
+            continue
         xi, xj = _row(x, edges[e, 0]), _row(x, edges[e, 1])
         if capsule:  # the midpoint's sphere
             mid = _scale(0.5, _add(xi, xj))
@@ -481,12 +500,6 @@ def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no
         if passes:
             cand_e[n_e] = e
             n_e += 1
-    reach = r * (1.0 + SLACK)
-    for m in range(list_n[t, 2]):
-        i = list_v[t, m]
-        if _to_shaft2(_row(x, i), p0, a, length) <= reach * reach:
-            cand_v[n_v] = i
-            n_v += 1
     return n_v, n_f, n_e
 
 
@@ -756,6 +769,8 @@ def make_scratch(topo: ContactTopology, n_tools: int = DEFAULT_TOOLS) -> tuple[A
         np.zeros((n_tools, n_edges), np.int64),  # LIST_E
         np.zeros((n_tools, n_vertices), np.int64),  # LIST_V
         np.zeros((n_tools, 3), np.int64),  # LIST_N: counts
+        np.zeros(n_faces),  # F_LONG: longest edge of each face at the reference state
+        np.zeros(n_vertices),  # V_DIST2: squared distance of each listed vertex to the current shaft
     )
 
 

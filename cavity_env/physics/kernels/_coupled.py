@@ -49,9 +49,9 @@ HAS_TOOLS, HAS_PLANES = 0, 1
 # with the topology (12 arrays), the tools (3) and the scratch (11, each with a leading slot axis)
 # spliced in.
 # Batch slots: 0-3 as above, 4-15 topology, 16-18 tools, 19 their law, 20 tips at the start (B, T, 3),
-# 21 tool velocities (B, T, 3), 22 the step, 23-41 scratch (``_contact.make_scratch``, slot axis
-# first), 42-45 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T).
-B_LENGTH = 46
+# 21 tool velocities (B, T, 3), 22 the step, 23-43 scratch (``_contact.make_scratch``, slot axis
+# first), 44-47 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T).
+B_LENGTH = 48
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -80,6 +80,8 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
         c[39][s],
         c[40][s],
         c[41][s],
+        c[42][s],
+        c[43][s],
     )
     return (
         c[FLAGS],
@@ -93,10 +95,10 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
         c[21][b],
         c[22],
         scratch,
-        c[42][s],
-        c[43][s],
         c[44][s],
         c[45][s],
+        c[46][s],
+        c[47][s],
     )
 
 
