@@ -21,6 +21,10 @@ linearised step itself can amplify the buckling mode (measured: a 42-vertex sphe
 5 % random displacement, 50x the RK4 limit, blew up with the exact Jacobians and decayed with the
 definite ones). Use ``symmetric=False`` for accuracy at moderate steps, not for robustness.
 
+Contact (tools, planes) has no Jacobian here: :class:`~cavity_env.physics.simulator.Simulator` refuses a
+model with contact for this integrator (a documented limitation; the stiff contact spring would need its
+``e k delta^(e - 1) n n^T`` blocks, and the feature switches make it only piecewise smooth).
+
 A solve that fails or does not converge never returns its iterate: with ``on_failure="raise"`` it
 raises :class:`SolverError`; with ``on_failure="nan"`` that environment's state becomes NaN, which
 the divergence guard (:func:`cavity_env.physics.guard.unstable_mask`) flags so the env ends the

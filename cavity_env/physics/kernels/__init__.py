@@ -69,6 +69,9 @@ SCHEMES = {"explicit_euler": 0, "semi_implicit_euler": 1, "rk4": 2}
 FLUSH_DENORMALS = True
 """Default of ``advance(..., flush_denormals=)``: FTZ/DAZ while the kernel runs (x86; a no-op elsewhere)."""
 
+SPARE_TOOL_ROWS = 8
+"""Unused rows after each thread's per-tool work rows (>= 64 bytes for the narrowest, 8-byte rows)."""
+
 MIN_LANES = 16
 """Environments per thread from which the lanes layout pays (below, LLVM's vector body is not entered)."""
 
@@ -157,12 +160,16 @@ class Prepared:
 
     def contact_work(self, slots: int) -> tuple[Any, ...]:
         """Per-thread work arrays of the contact query for ``slots`` threads (kept for the next call):
-        the stacked scratch, tips at the stage time (T, 3), the tools' force, torque and penetration."""
+        the stacked scratch, tips at the stage time, the tools' force, torque and penetration.
+
+        Per-tool rows come with :data:`SPARE_TOOL_ROWS` spare ones, so that no two threads write to one
+        cache line (the stage counter and the tools' rows are written on every call).
+        """
         if slots not in self._contact_scratch:
             model = self.model
-            t = model.n_tools
+            t = model.n_tools + SPARE_TOOL_ROWS
             if model.tools is not None:
-                one = _contact.make_scratch(model.contact_topology, model.n_tools)
+                one = _contact.make_scratch(model.contact_topology, t)
             else:  # never read (the tool branch is off): empty arrays of the right kinds
                 empty = SimpleNamespace(faces=np.zeros((0, 3)), edges=np.zeros((0, 2)), n_vertices=0)
                 one = _contact.make_scratch(cast(ContactTopology, empty), 1)

@@ -760,7 +760,7 @@ def make_scratch(topo: ContactTopology, n_tools: int = DEFAULT_TOOLS) -> tuple[A
         np.zeros(n_faces, np.int64),  # CAND_F
         np.zeros(n_edges, np.int64),  # CAND_E
         np.zeros(n_faces, np.int64),  # CAND_P: faces with a point contact
-        np.zeros(1, np.int64),  # COUNTER
+        np.zeros(16, np.int64),  # COUNTER (in [0]; a cache line of its own when scratches are stacked)
         np.zeros((n_vertices, 3)),  # X_REF: the broad phase's reference state
         np.zeros(n_faces),  # F_RADIUS: bounding radius of each face there
         np.zeros(n_edges),  # E_HALF: half length of each edge there

@@ -116,7 +116,7 @@ def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
         plane_contact_env(x2, v2, c[P_POINT], c[P_NORMAL], c[P_LAW], f2)
     if flags[HAS_TOOLS]:
         tip, tip0, tool_v = c[TIP], c[TIP0], c[TOOL_V]
-        for i in range(tip.shape[0]):
+        for i in range(tip0.shape[0]):  # the work array has spare rows
             for k in range(3):
                 tip[i, k] = tip0[i, k] + t * tool_v[i, k]
         tool_contact_env(
