@@ -182,32 +182,29 @@ def normalise_directions(scene: Scene) -> Scene:
     return replace(scene, support=support, probes=probes, press=press)
 
 
+def _check_steps(src: str, table: str, key: str, duration_s: float, dt_s: float, limit: int) -> None:
+    """Refuse ``[table] key = duration_s`` when it needs more than ``limit`` physics steps of ``dt_s``."""
+    steps = duration_s / dt_s
+    if not steps <= limit:
+        raise SceneError(
+            f"{src}: [{table}] {key} = {duration_s!r}: needs {steps:.3g} physics steps of dt_s = {dt_s:g} s;"
+            f" allowed: <= {limit} steps, i.e. {key} <= {limit * dt_s:.6g} s at this step",
+            [f"{table}.{key}", "simulation.dt_s"],
+        )
+
+
 def check_step_counts(scene: Scene) -> None:
     """Refuse durations that need more physics steps (or samples) than a run may take, naming the key.
 
     Called at load with the file's ``dt_s`` and again by ``build_scene`` once a preset has chosen its
     step; the counts are ratios of floats, so a tiny ``dt_s`` gives ``inf`` here, never an overflow.
     """
-    src, sim, goal = scene.source, scene.simulation, scene.goal
-    steps = goal.settle_time_s / sim.dt_s
-    if not steps <= MAX_SETTLE_STEPS:
-        raise SceneError(
-            f"{src}: [goal] settle_time_s = {goal.settle_time_s!r}: needs {steps:.3g} physics steps of dt_s ="
-            f" {sim.dt_s:g} s; allowed: <= {MAX_SETTLE_STEPS} steps, i.e. settle_time_s <="
-            f" {MAX_SETTLE_STEPS * sim.dt_s:.6g} s at this step",
-            ["goal.settle_time_s", "simulation.dt_s"],
-        )
+    src, dt = scene.source, scene.simulation.dt_s
+    _check_steps(src, "goal", "settle_time_s", scene.goal.settle_time_s, dt, MAX_SETTLE_STEPS)
     press = scene.press
     if press is None:
         return
-    steps = press.duration_s / sim.dt_s
-    if not steps <= MAX_RUN_STEPS:
-        raise SceneError(
-            f"{src}: [press] duration_s = {press.duration_s!r}: needs {steps:.3g} physics steps of dt_s ="
-            f" {sim.dt_s:g} s; allowed: <= {MAX_RUN_STEPS} steps, i.e. duration_s <="
-            f" {MAX_RUN_STEPS * sim.dt_s:.6g} s at this step",
-            ["press.duration_s", "simulation.dt_s"],
-        )
+    _check_steps(src, "press", "duration_s", press.duration_s, dt, MAX_RUN_STEPS)
     records = press.duration_s / press.record_every_s
     if not records <= MAX_RECORDS:
         raise SceneError(
