@@ -9,6 +9,9 @@ its own limit. Each shipped RL scene has its own id too (``CavityReach-Stomach-v
 :data:`RL_SCENES`). Its vector entry point (:class:`cavity_env.envs.vector.CavityReachVectorEnv`) steps
 ``num_envs`` envs in one batched physics call: ``gymnasium.make_vec("CavityReach-v0", num_envs=B,
 vectorization_mode="vector_entry_point", scenario=..., overrides={...})``.
+
+``CavityToolReach-v0`` (:mod:`cavity_env.envs.tool_reach`) is the tool task, registered the same
+way: rigid tools the agent moves, forces from contact (:data:`TOOL_SCENES`).
 """
 
 import gymnasium
@@ -17,6 +20,17 @@ __version__ = "0.1.0"
 
 RL_SCENES = ("sphere", "stomach", "colon", "balloon")
 """The shipped RL scenes (``kind = "reach"``), each also registered as ``CavityReach-<Name>-v0``."""
+
+TOOL_SCENES = ("sphere_tool", "stomach_tools", "stomach_plane")
+"""The shipped tool scenes (``kind = "tool_reach"``), each also registered by name:
+``CavityToolReach-Sphere-v0``, ``CavityToolReach-Stomach-v0``, ``CavityToolReach-StomachPlane-v0``."""
+
+TOOL_IDS = {
+    "sphere_tool": "CavityToolReach-Sphere-v0",
+    "stomach_tools": "CavityToolReach-Stomach-v0",
+    "stomach_plane": "CavityToolReach-StomachPlane-v0",
+}
+"""The id of each shipped tool scene (``CavityToolReach-v0`` is the first, ``sphere_tool``)."""
 
 gymnasium.register(
     id="CavityReach-v0",
@@ -29,6 +43,20 @@ for _scene in RL_SCENES:
         id=f"CavityReach-{_scene.capitalize()}-v0",
         entry_point="cavity_env.envs.reach:make_reach_env",
         vector_entry_point="cavity_env.envs.vector:CavityReachVectorEnv",
+        max_episode_steps=None,
+        kwargs={"scenario": _scene},
+    )
+gymnasium.register(
+    id="CavityToolReach-v0",
+    entry_point="cavity_env.envs.tool_reach:make_tool_reach_env",
+    vector_entry_point="cavity_env.envs.tool_reach:CavityToolReachVectorEnv",
+    max_episode_steps=None,
+)
+for _scene, _id in TOOL_IDS.items():
+    gymnasium.register(
+        id=_id,
+        entry_point="cavity_env.envs.tool_reach:make_tool_reach_env",
+        vector_entry_point="cavity_env.envs.tool_reach:CavityToolReachVectorEnv",
         max_episode_steps=None,
         kwargs={"scenario": _scene},
     )

@@ -154,7 +154,7 @@ def test_a_real_process_prints_one_line_and_exits_2(tmp_path: Path) -> None:
 
 # -- scenes, show, warmup ------------------------------------------------------------------------------
 def test_scenes_lists_every_scene_with_its_kind_and_vertex_count(capsys: pytest.CaptureFixture[str]) -> None:
-    """One line per scene: name, kind (reach or experiment), vertex count, description."""
+    """One line per scene: name, kind (reach, tool_reach or experiment), vertex count, description."""
     from cavity_env.scene import build_mesh, list_scenarios, load_scene
 
     assert main(["scenes"]) == 0
@@ -163,7 +163,7 @@ def test_scenes_lists_every_scene_with_its_kind_and_vertex_count(capsys: pytest.
     assert len(lines) == len(names) and {"sphere", "press_sphere"} <= set(names)
     for name, line in zip(names, lines, strict=True):
         scene = load_scene(name)
-        kind = "experiment" if scene.press is not None else "reach"
+        kind = scene.kind
         words = line.split()
         assert words[:4] == [name, kind, str(len(build_mesh(scene).vertices)), "vertices"], line
         assert line.endswith(scene.description)

@@ -28,13 +28,10 @@ from numpy.typing import NDArray
 
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import task as T
-from cavity_env.envs.task import Task
 from cavity_env.physics import Control, Inspection, IntegrationError
-from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import State
 
-INFO_KEYS = (
-    *(f"reward_{name}" for name in T.REWARD_TERMS),
+SHARED_INFO_KEYS = (
     "is_success",
     "goal_error_m",
     "shape_error",
@@ -44,31 +41,33 @@ INFO_KEYS = (
     "action_effort",
     "hold_count",
 )
-"""Keys of the per-step info arrays (each (B,)); a reset info holds the diagnostic ones."""
+"""Per-step info keys every task reports (after its ``reward_<name>`` terms, before its own extras)."""
+
+INFO_KEYS = (*(f"reward_{name}" for name in T.REWARD_TERMS), *SHARED_INFO_KEYS)
+"""Keys of the reach task's per-step info arrays (each (B,)); :func:`info_keys` gives any task's."""
 
 RESET_INFO_KEYS = ("is_success", "goal_error_m", "shape_error", "volume_ratio", "unstable")
+"""Keys of a reset's info arrays, every task alike."""
+
+
+def info_keys(task: T.GoalTask) -> tuple[str, ...]:
+    """Keys of ``task``'s per-step info arrays: its reward terms, the shared keys, then its own."""
+    return (*(f"reward_{name}" for name in task.reward_names), *SHARED_INFO_KEYS, *task.extra_info_keys)
 
 
 @dataclass
 class Batch:
-    """Mutable state of B envs; every array has the env axis first."""
+    """Mutable state of B envs, what every task has; every array has the env axis first.
+
+    Each task adds its own fields in a subclass (:class:`ReachBatch`, the tool task's
+    :class:`~cavity_env.envs.tools.ToolBatch`)."""
 
     physics: State
     """Node positions and velocities, (B, N, 3), m and m/s."""
-    sites: IntArray
-    """Probe site vertices, (B, K), int64."""
-    frames: FloatArray
-    """Contact frames (n, t1, t2) of the sites, (B, K, 3, 3)."""
-    weights: FloatArray
-    """Force share of every vertex for each probe, (B, K, N); rows sum to 1."""
-    forces: FloatArray
-    """Probe forces applied in the last step, world frame, (B, K, 3), N."""
-    goal_action: FloatArray
-    """The admissible action that produced each goal, (B, K * P) (what an oracle would hold)."""
     desired: NDArray[np.float32]
     """Scaled goal marker displacements, (B, 3 M), float32."""
     obs: NDArray[np.float32]
-    """Last finite ``observation`` vectors, (B, 6 M + 9 K), float32."""
+    """Last finite ``observation`` vectors, (B, obs_dim), float32."""
     achieved: NDArray[np.float32]
     """Last finite scaled marker displacements, (B, 3 M), float32."""
     shape_error: FloatArray
@@ -83,50 +82,63 @@ class Batch:
     @property
     def size(self) -> int:
         """Number of envs B."""
-        return int(self.sites.shape[0])
+        return int(self.hold.shape[0])
 
 
-def new_batch(task: Task, size: int) -> Batch:
-    """B envs at rest with placeholder sites and zero goals; call :func:`reset` before stepping."""
+@dataclass
+class ReachBatch(Batch):
+    """The reach task's batch: the force probes' sites, frames, patch weights and forces."""
+
+    sites: IntArray
+    """Probe site vertices, (B, K), int64."""
+    frames: FloatArray
+    """Contact frames (n, t1, t2) of the sites, (B, K, 3, 3)."""
+    weights: FloatArray
+    """Force share of every vertex for each probe, (B, K, N); rows sum to 1."""
+    forces: FloatArray
+    """Probe forces applied in the last step, world frame, (B, K, 3), N."""
+    goal_action: FloatArray
+    """The admissible action that produced each goal, (B, K * P) (what an oracle would hold)."""
+
+
+def shared_fields(task: T.GoalTask, size: int) -> dict[str, Any]:
+    """The shared :class:`Batch` fields of B envs at rest with zero goals (keywords for a subclass)."""
+    return {
+        "physics": task.model.state(size),
+        "desired": np.zeros((size, task.goal_dim), dtype=np.float32),
+        "obs": np.zeros((size, task.obs_dim), dtype=np.float32),
+        "achieved": np.zeros((size, task.goal_dim), dtype=np.float32),
+        "shape_error": np.zeros(size),
+        "volume_ratio": np.ones(size),
+        "hold": np.zeros(size, dtype=np.int64),
+        "unstable": np.zeros(size, dtype=bool),
+    }
+
+
+def new_batch(task: T.GoalTask, size: int) -> Any:
+    """B envs at rest with placeholder episodes and zero goals; call :func:`reset` before stepping."""
     if size < 1:
         raise ValueError(f"batch size: {size} must be >= 1")
-    k, n = task.n_probes, task.model.n_vertices
-    sites = np.broadcast_to(task.candidates[:k], (size, k)).copy()
-    batch = Batch(
-        physics=task.model.state(size),
-        sites=sites,
-        frames=physics_probes.contact_frames(task.normals, sites),
-        weights=physics_probes.patch_weights(task.geometry, sites, task.scene.probes.patch_radius_m),
-        forces=np.zeros((size, k, 3)),
-        goal_action=np.zeros((size, task.action_dim)),
-        desired=np.zeros((size, task.goal_dim), dtype=np.float32),
-        obs=np.zeros((size, task.obs_dim), dtype=np.float32),
-        achieved=np.zeros((size, task.goal_dim), dtype=np.float32),
-        shape_error=np.zeros(size),
-        volume_ratio=np.ones(size),
-        hold=np.zeros(size, dtype=np.int64),
-        unstable=np.zeros(size, dtype=bool),
-    )
-    assert batch.weights.shape == (size, k, n)
-    return batch
+    return task.new_batch(size)
 
 
 def _commit(
-    task: Task,
+    task: T.GoalTask,
     batch: Batch,
     ok: BoolArray,
     new: State,
     inspection: Inspection,
-    forces: FloatArray,
+    values: dict[str, NDArray[Any]],
     obs: NDArray[np.float32],
 ) -> None:
-    """Adopt the new state, its diagnostics, forces and observation of the envs in ``ok``; the others
-    keep their last."""
+    """Adopt the new state, its diagnostics, the step's values and observation of the envs in ``ok``;
+    the others keep their last."""
     if ok.all():  # the common case: take the fresh arrays as they are (no masked copies)
         batch.physics = new
         batch.shape_error = inspection.shape_error
         batch.volume_ratio = inspection.volume_ratio
-        batch.forces = forces
+        for name, value in values.items():
+            setattr(batch, name, value)
         batch.obs = obs
         batch.achieved = obs[:, : task.goal_dim].copy()  # the observation starts with the achieved goal
         return
@@ -134,13 +146,14 @@ def _commit(
     batch.physics.v[ok] = new.v[ok]
     batch.shape_error[ok] = inspection.shape_error[ok]
     batch.volume_ratio[ok] = inspection.volume_ratio[ok]
-    batch.forces[ok] = forces[ok]
+    for name, value in values.items():
+        getattr(batch, name)[ok] = value[ok]
     batch.obs[ok] = obs[ok]
     batch.achieved[ok] = obs[ok, : task.goal_dim]
 
 
 def reset(
-    task: Task,
+    task: T.GoalTask,
     batch: Batch,
     envs: Sequence[int],
     rngs: Sequence[np.random.Generator],
@@ -148,8 +161,8 @@ def reset(
 ) -> dict[str, Any]:
     """Start new episodes for ``envs`` (indices into the batch), env ``envs[i]`` drawing from ``rngs[i]``.
 
-    Per env: sample probe sites, then an admissible goal action, in that order; then all goals
-    settle in one batched simulation. Returns the reset info arrays, each (len(envs),).
+    Per env the task draws its episode (sites, then a goal); then all goals settle in one batched
+    simulation. Returns the reset info arrays, each (len(envs),).
     """
     idx = np.asarray(envs, dtype=np.int64).reshape(-1)
     if len(rngs) != idx.size:
@@ -160,28 +173,21 @@ def reset(
             for key in RESET_INFO_KEYS
         }
     episodes = task.sample_episodes(rngs, sites)
-    model = task.model
-    rest_state = model.state(idx.size)
+    rest_state = task.model.state(idx.size)
     batch.physics.x[idx] = rest_state.x
     batch.physics.v[idx] = rest_state.v
-    batch.sites[idx] = episodes.sites
-    batch.frames[idx] = episodes.frames
-    batch.weights[idx] = episodes.weights
-    batch.forces[idx] = 0.0
-    batch.goal_action[idx] = episodes.goal_action
-    batch.desired[idx] = episodes.desired
+    obs = task.start(batch, idx, episodes, rest_state)
     batch.hold[idx] = 0
     batch.unstable[idx] = False
     at_rest = task.simulator.inspect(rest_state)
     batch.shape_error[idx] = at_rest.shape_error
     batch.volume_ratio[idx] = at_rest.volume_ratio
-    obs = task.observe(rest_state.x, rest_state.v, episodes.sites, batch.forces[idx])
     batch.obs[idx] = obs.astype(np.float32)
     batch.achieved[idx] = batch.obs[idx, : task.goal_dim]
 
     err = task.goal_error_m(batch.achieved[idx], batch.desired[idx])
     return {
-        "is_success": task.is_success(err, np.zeros(idx.size, dtype=bool)),
+        "is_success": task.is_success(err, np.zeros(idx.size, dtype=bool), batch.desired[idx]),
         "goal_error_m": err,
         "shape_error": at_rest.shape_error,
         "volume_ratio": at_rest.volume_ratio,
@@ -189,7 +195,7 @@ def reset(
     }
 
 
-def advance_isolated(task: Task, state: State, f_ext: FloatArray) -> tuple[State, BoolArray]:
+def advance_isolated(task: T.GoalTask, state: State, control: Control) -> tuple[State, BoolArray]:
     """One control period of the whole batch, and which envs' integrator gave up, (B,).
 
     An integrator that gives up (:class:`~cavity_env.physics.IntegrationError`: implicit Euler's
@@ -198,7 +204,7 @@ def advance_isolated(task: Task, state: State, f_ext: FloatArray) -> tuple[State
     it), and the others get exactly the result they would have had alone.
     """
     try:
-        return task.simulator.advance(state, Control(f_ext)), np.zeros(state.x.shape[0], dtype=bool)
+        return task.simulator.advance(state, control), np.zeros(state.x.shape[0], dtype=bool)
     except IntegrationError:
         if state.x.shape[0] == 1:
             return State(x=state.x.copy(), v=state.v.copy()), np.ones(1, dtype=bool)
@@ -207,7 +213,7 @@ def advance_isolated(task: Task, state: State, f_ext: FloatArray) -> tuple[State
     for b in range(state.x.shape[0]):
         one = State(x=state.x[b : b + 1], v=state.v[b : b + 1])
         try:
-            moved = task.simulator.advance(one, Control(f_ext[b : b + 1]))
+            moved = task.simulator.advance(one, _row(control, b, state.x.shape[0]))
         except IntegrationError:
             gave_up[b] = True
             continue
@@ -215,25 +221,38 @@ def advance_isolated(task: Task, state: State, f_ext: FloatArray) -> tuple[State
     return State(x=x, v=v), gave_up
 
 
-def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray) -> dict[str, NDArray[Any]]:
-    """Advance every env one control period under checked actions (B, K * P) from
-    :meth:`Task.check_action <cavity_env.envs.task.Task.check_action>`.
+def _row(control: Control, b: int, size: int) -> Control:
+    """Env ``b``'s part of a batched control (arrays with a leading axis of ``size`` are sliced)."""
 
-    Returns ``reward`` (B,), ``terminated`` (B,) and the :data:`INFO_KEYS` arrays. Observations are
+    def part(a: FloatArray | None) -> FloatArray | None:
+        if a is None:
+            return None
+        arr = np.asarray(a)
+        return arr[b : b + 1] if arr.ndim == 3 and arr.shape[0] == size else arr
+
+    return Control(part(control.f_ext), part(control.tool_position), part(control.tool_velocity))
+
+
+def step_batch(
+    task: T.GoalTask, batch: Batch, action: FloatArray, clipped: BoolArray
+) -> dict[str, NDArray[Any]]:
+    """Advance every env one control period under checked actions (B, A) from
+    :meth:`Task.check_action <cavity_env.envs.task.GoalTask.check_action>`.
+
+    Returns ``reward`` (B,), ``terminated`` (B,) and the :func:`info_keys` arrays. Observations are
     in ``batch.obs``, ``batch.achieved`` and ``batch.desired`` afterwards.
     """
-    forces = task.probe_forces(batch.frames, action)
-    f_ext = physics_probes.vertex_forces(batch.weights, forces)
+    step = task.act(batch, action)
     with np.errstate(all="ignore"):  # a diverging state overflows on purpose; the guard decides
-        new, gave_up = advance_isolated(task, batch.physics, f_ext)
-        obs = task.observe(new.x, new.v, batch.sites, forces)
+        new, gave_up = advance_isolated(task, batch.physics, step.control)
+        obs = task.observe_step(new, batch, step)
         inspection = task.simulator.inspect(new)
         bad = inspection.unstable | ~T.in_bounds(obs) | gave_up
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
-    _commit(task, batch, ~bad, new, inspection, forces, obs32)
+    _commit(task, batch, ~bad, new, inspection, step.values, obs32)
     batch.unstable |= bad
 
-    outcome = task.evaluate(batch.achieved, batch.desired, forces, bad, batch.hold)
+    outcome = task.evaluate_step(batch, step, bad)
     batch.hold = outcome.hold
     out: dict[str, NDArray[Any]] = {
         "reward": outcome.reward,
@@ -247,5 +266,6 @@ def step_batch(task: Task, batch: Batch, action: FloatArray, clipped: BoolArray)
         "action_clipped": np.asarray(clipped, dtype=bool),
         "action_effort": outcome.effort,
         "hold_count": batch.hold.copy(),
+        **outcome.extra,
     }
     return out

@@ -17,6 +17,7 @@ the success test can tell apart, and settling was half of the env's physics.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -95,24 +96,49 @@ def settle(sim: Simulator, f_ext: FloatArray, source: str, physics: Model | None
 
     ``sim`` is the settling simulator (the settling model, :func:`settle_model`, with the settle step
     count as its substeps) and ``physics`` the env's own model (default: the same). Returns the settled
-    positions (B, N, 3), float64, as ``physics``'s rest positions plus the settled displacement, so a
-    float32 settle adds only its round-off, not float32's rounding of the rest shape.
+    positions (B, N, 3), float64 (see :func:`settle_stages`).
+    """
+    what = "holding an admissible probe force"
+    return settle_stages(sim, [(Control(f_ext), sim.substeps)], source, what, physics, f_ext.shape[0])
+
+
+def settle_stages(
+    sim: Simulator,
+    stages: Sequence[tuple[Control, int]],
+    source: str,
+    what: str,
+    physics: Model | None = None,
+    size: int | None = None,
+) -> FloatArray:
+    """Run ``stages`` (a control and its step count each) from the rest state with ``sim``'s model.
+
+    Returns the settled positions (B, N, 3), float64, as ``physics``'s rest positions plus the
+    settled displacement, so a float32 settle adds only its round-off, not float32's rounding of the
+    rest shape. ``size``: B (default: the first control's tool or force rows).
 
     A goal whose settling diverges is a scene error (forces too large for the model at this step),
     not an episode outcome: it raises ``RuntimeError`` rather than hand out a non-finite goal.
     """
     model = sim.model
     physics = model if physics is None else physics
-    start = model.state(f_ext.shape[0])
+    if size is None:
+        first = stages[0][0]
+        rows = first.tool_position if first.tool_position is not None else first.f_ext
+        assert rows is not None
+        size = int(np.shape(rows)[0])
+    state = model.state(size)
+    steps = 0
     with np.errstate(all="ignore"):  # divergence is detected by the guard just below
-        settled = sim.advance(start, Control(f_ext))
-        bad = sim.inspect(settled).unstable
+        for control, n in stages:
+            state = sim.advance(state, control, substeps=n)
+            steps += n
+        bad = sim.inspect(state).unstable
     if bad.any():
         raise RuntimeError(
-            f"{source}: goal sampling diverged: holding an admissible probe force for {sim.substeps} steps of"
-            f" dt_s = {sim.dt_s:g} s made the simulation unstable; lower [probes] max_force_n,"
-            " [goal] force_fraction_range or [simulation] dt_s"
+            f"{source}: goal sampling diverged: {what} for {steps} steps of dt_s = {sim.dt_s:g} s made the"
+            " simulation unstable; lower [probes] max_force_n, [goal] force_fraction_range or"
+            " [tools] goal_depth_range_m, or [simulation] dt_s"
         )
-    displacement = settled.x.astype(np.float64) - model.rest_positions.astype(np.float64)
+    displacement = state.x.astype(np.float64) - model.rest_positions.astype(np.float64)
     rest: FloatArray = physics.rest_positions.astype(np.float64) + displacement
     return rest

@@ -70,9 +70,7 @@ def site_candidates(model: Model, spec: ProbeSpec, source: str) -> IntArray:
             cosine = np.where(free, unit @ _unit(np.asarray(d)), -np.inf)
             sites.append(int(np.argmax(cosine)))
         return np.asarray(sites, dtype=np.int64)
-    cos_limit = math.cos(math.radians(spec.region_angle_deg))
-    cosine = physics_probes.rest_normals(model) @ _unit(np.asarray(spec.region_direction))
-    candidates = np.flatnonzero(free & (cosine >= cos_limit - 1e-12)).astype(np.int64)
+    candidates = region_vertices(model, spec.region_direction, spec.region_angle_deg)
     if candidates.size < spec.count:
         raise SceneError(
             f"{source}: [probes] region_angle_deg = {spec.region_angle_deg:g}: the region around"
@@ -80,6 +78,17 @@ def site_candidates(model: Model, spec: ProbeSpec, source: str) -> IntArray:
             f" than count = {spec.count} probes; widen the region or use fewer probes"
         )
     return candidates
+
+
+def region_vertices(model: Model, direction: Any, angle_deg: float) -> IntArray:
+    """Free vertices whose rest outward normal lies within ``angle_deg`` of ``direction``, sorted int64.
+
+    A normal test works for tubes and organs, where "direction from the centroid" does not.
+    """
+    free = ~np.asarray(model.pinned)
+    cos_limit = math.cos(math.radians(angle_deg))
+    cosine = physics_probes.rest_normals(model) @ _unit(np.asarray(direction))
+    return np.flatnonzero(free & (cosine >= cos_limit - 1e-12)).astype(np.int64)
 
 
 PATCH_EDGES = 2.0
@@ -111,13 +120,21 @@ def sample_sites(
     """
     if spec.placement == "fixed":
         return candidates.copy()
+    return draw_apart(rng, candidates, rest, spec.count, spec.patch_radius_m)
+
+
+def draw_apart(
+    rng: np.random.Generator, candidates: IntArray, rest: FloatArray, count: int, distance_m: float
+) -> IntArray:
+    """``count`` distinct candidates drawn one at a time with ``rng``, (count,), int64: each farther
+    than ``distance_m`` from the earlier ones where the candidates allow, else any distinct one."""
     chosen: list[int] = []
-    for _ in range(spec.count):
+    for _ in range(count):
         taken = np.isin(candidates, chosen)
         pool = candidates[~taken]
         if chosen:
             d = np.linalg.norm(rest[pool][:, None, :] - rest[chosen][None, :, :], axis=2).min(axis=1)
-            apart = pool[d > spec.patch_radius_m]
+            apart = pool[d > distance_m]
             pool = apart if apart.size else pool
         chosen.append(int(pool[rng.integers(pool.size)]))
     return np.asarray(chosen, dtype=np.int64)

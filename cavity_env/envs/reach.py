@@ -108,6 +108,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
         "render_modes": ["human", "rgb_array"] if HUMAN_AVAILABLE else ["rgb_array"],
         "render_fps": 25,
     }
+    task_kind = "reach"
+    """The scene kind this env runs (another kind is refused, naming its env)."""
 
     def __init__(
         self,
@@ -125,7 +127,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
                 "render_mode='human' needs a display (none found: DISPLAY and WAYLAND_DISPLAY are unset);"
                 " use render_mode='rgb_array' on a headless machine"
             )
-        self.task = load_task(scenario, T.split_overrides(type(self).__name__, overrides, dotted))
+        overrides = T.split_overrides(type(self).__name__, overrides, dotted)
+        self.task = load_task(scenario, overrides, kind=self.task_kind)
         self._tasks = {1.0: self.task}
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
@@ -203,7 +206,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
             raise ResetNeeded(f"{type(self).__name__}.step(): {self._ended}; call reset() first")
         clipped, flag = self.task.check_action(action)
         out = core.step_batch(self.task, self._batch, clipped, flag)
-        info = {key: out[key][0].item() for key in core.INFO_KEYS}
+        info = {key: out[key][0].item() for key in core.info_keys(self.task)}
         self._steps += 1
         terminated = bool(out["terminated"][0])
         if terminated:

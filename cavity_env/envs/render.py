@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cavity_env.envs import raster
-from cavity_env.envs.task import Task
 
 Image = NDArray[np.uint8]
 
@@ -42,6 +41,8 @@ MARKER = np.array([0.15, 0.25, 0.75])
 LINK = np.array([0.20, 0.20, 0.24])
 ARROW = np.array([0.85, 0.10, 0.10])
 PROBE_IDLE = np.array([0.35, 0.35, 0.35])
+TOOL = np.array([0.45, 0.47, 0.55])
+TOOL_UNSAFE = np.array([0.80, 0.35, 0.10])
 TEXT = np.array([0.12, 0.12, 0.14])
 PANEL = np.array([1.0, 1.0, 1.0])
 
@@ -78,7 +79,7 @@ def _unit(v: NDArray[Any]) -> NDArray[np.float64]:
 class Renderer:
     """Draws frames of one env of a batch; holds only the camera and frame size."""
 
-    def __init__(self, task: Task, width: int = 320, height: int = 320) -> None:
+    def __init__(self, task: Any, width: int = 320, height: int = 320) -> None:
         if width < 16 or height < 16:
             raise ValueError(f"render size {width}x{height}: each side must be >= 16 pixels")
         self.task = task
@@ -205,6 +206,24 @@ class Renderer:
             np.where((goal_gap[goal_shown] <= near)[:, None], GOAL, GOAL_INSIDE),
             np.tile(MARKER, (int(mark_shown.sum()), 1)),
         ]
+        if hasattr(batch, "tool_position"):
+            self._tool_marks(batch, env, ends, radii, rgbs)
+        else:
+            self._probe_marks(batch, env, x, screen, ends, radii, rgbs)
+        return np.concatenate(ends), np.concatenate(radii), np.concatenate(rgbs)
+
+    def _probe_marks(
+        self,
+        batch: Any,
+        env: int,
+        x: NDArray[np.float64],
+        screen: NDArray[np.float64],
+        ends: list[NDArray[np.float64]],
+        radii: list[NDArray[np.float64]],
+        rgbs: list[NDArray[np.float64]],
+    ) -> None:
+        """Each force probe: an arrow of its force ending at its site, or a grey disc while idle."""
+        task, px = self.task, self.px
         f_max = task.scene.probes.max_force_n
         for k, site in enumerate(np.asarray(batch.sites[env])):
             force = np.asarray(batch.forces[env, k], dtype=np.float64)
@@ -219,7 +238,38 @@ class Renderer:
             ends.append(strokes)
             radii.append(np.tile([0.5 * px["arrow"], -1.0], (len(strokes), 1)))
             rgbs.append(np.tile(ARROW, (len(strokes), 1)))
-        return np.concatenate(ends), np.concatenate(radii), np.concatenate(rgbs)
+
+    def _tool_marks(
+        self,
+        batch: Any,
+        env: int,
+        ends: list[NDArray[np.float64]],
+        radii: list[NDArray[np.float64]],
+        rgbs: list[NDArray[np.float64]],
+    ) -> None:
+        """Each tool: its ball (and shaft) to scale, orange while its force is above the safe limit, and
+        an arrow of the force it applies to the tissue from its tip (length: force over safe limit)."""
+        task, px = self.task, self.px
+        spec = task.tools
+        axis = task.frame[0]
+        safe = spec.safe_force_n
+        length = spec.length_m if spec.shape == "capsule" else 0.0
+        radius_px = max(spec.radius_m * self.pixels_per_m, px["probe"])
+        for k in range(task.n_tools):
+            tip = np.asarray(batch.tool_position[env, k], dtype=np.float64)
+            force = -np.asarray(batch.tool_force[env, k], dtype=np.float64)  # on the tissue
+            a, b = self.project(tip)[:2], self.project(tip + length * axis)[:2]
+            ends.append(np.array([[*a, *b]]))
+            radii.append(np.array([[radius_px, -1.0]]))
+            unsafe = float(np.linalg.norm(force)) > safe
+            rgbs.append((TOOL_UNSAFE if unsafe else TOOL)[None])
+            if float(np.linalg.norm(force)) / safe < 1e-3:
+                continue
+            head = self.project(tip + force / safe * 0.6 * self.radius)[:2]
+            strokes = self._arrow(a, head)
+            ends.append(strokes)
+            radii.append(np.tile([0.5 * px["arrow"], -1.0], (len(strokes), 1)))
+            rgbs.append(np.tile(ARROW, (len(strokes), 1)))
 
     @staticmethod
     def _gap(screen: NDArray[np.float64], depth: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -258,7 +308,8 @@ class Renderer:
         raster.shade_box(color, 0, 0, 2 * pad + line_h * len(lines) - 2 * s, 2 * pad + width, PANEL, 0.75)
         error_m = self.task.goal_error_m(batch.achieved[env], batch.desired[env])
         unstable = np.asarray(batch.unstable)[env : env + 1]
-        reached = bool(self.task.is_success(np.asarray([error_m]), unstable)[0])
+        desired = batch.desired[env : env + 1]
+        reached = bool(self.task.is_success(np.asarray([error_m]), unstable, desired)[0])
         for i, mask in enumerate(masks):
             rgb = GOAL if i == 0 and reached else ARROW if lines[i] == "unstable" else TEXT
             raster.stamp(color, mask, pad + i * line_h, pad, rgb)

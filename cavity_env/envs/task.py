@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -31,9 +31,9 @@ from numpy.typing import NDArray
 
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import goals, probes
-from cavity_env.physics import Simulator
+from cavity_env.physics import Control, Simulator
 from cavity_env.physics import probes as physics_probes
-from cavity_env.physics.model import Model
+from cavity_env.physics.model import Model, State
 from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.spec import RewardSpec
@@ -79,19 +79,85 @@ class Evaluation:
     hold: IntArray
     """Consecutive successful steps including this one, int64."""
     terminated: BoolArray
-    """Diverged, or held success for ``[episode] hold_steps`` steps."""
+    """Diverged, or held success for ``[episode] hold_steps`` steps (or, with tools, went unsafe where
+    the scene ends on it)."""
+    extra: dict[str, NDArray[Any]] = field(default_factory=dict)
+    """The task's own per-step info arrays (its ``extra_info_keys``), each (B,)."""
+
+
+@dataclass(frozen=True)
+class StepValues:
+    """What a task's action does in one step of B envs: the physics' :class:`Control` and the per-env
+    arrays the batch adopts for the envs whose step is committed (each with the env axis first)."""
+
+    control: Control
+    """External forces and tool motion over the control period."""
+    values: dict[str, NDArray[Any]]
+    """Batch field name -> new value, (B, ...): e.g. the probe forces, or the tools' pose and force."""
+    report: dict[str, NDArray[Any]] = field(default_factory=dict)
+    """What the step's evaluation reads besides (e.g. the action's effort), never stored in the batch."""
+
+
+def task_constants(built: BuiltScene) -> dict[str, Any]:
+    """The constants every task derives alike from a built scene (keywords of :class:`GoalTask`)."""
+    scene, model = built.scene, built.model
+    geometry = model
+    if model.dtype != "float64":
+        wide = replace(scene, simulation=replace(scene.simulation, dtype="float64"))
+        geometry = build_model(wide, built.mesh)
+    centroid = geometry.rest_positions.mean(axis=0)
+    scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
+    settle_model = goals.settle_model(model, geometry, scene.goal)
+    settle_steps = goals.settle_steps(scene.goal, scene.simulation)
+    return {
+        "built": built,
+        "markers": goals.marker_vertices(geometry, scene.goal, scene.source),
+        "normals": physics_probes.rest_normals(geometry),
+        "length_scale_m": float(scale),
+        "settle_steps": settle_steps,
+        "settle_model": settle_model,
+        "site_positions": (geometry.rest_positions - centroid) / geometry.bounding_radius,
+        "geometry": geometry,
+        "simulator": built.simulator(),
+        "settle_simulator": built.simulator(settle_model, substeps=settle_steps),
+    }
+
+
+KIND_ENVS = {"reach": "CavityReach-v0", "tool_reach": "CavityToolReach-v0"}
+"""The env id that runs each RL scene kind."""
+
+
+def check_kind(scene: Scene, kind: str) -> None:
+    """Refuse a scene of another kind than ``kind``, naming the env or command that runs it."""
+    if scene.kind == kind:
+        return
+    if scene.kind == "experiment":
+        raise SceneError(
+            f"{scene.source}: scene {scene.name!r} is an experiment (kind = {scene.kind!r}), not an RL"
+            f" task: run it with `cavity-env press-release --scenario {scene.name}`; RL scenes have"
+            " kind = 'reach' or 'tool_reach' (`cavity-env scenes` lists them)",
+            ("kind",),
+        )
+    raise SceneError(
+        f"{scene.source}: scene {scene.name!r} has kind = {scene.kind!r}: it is a task of"
+        f" {KIND_ENVS.get(scene.kind, '?')}, not of {KIND_ENVS.get(kind, kind)} (which takes kind ="
+        f" {kind!r} scenes)",
+        ("kind",),
+    )
 
 
 @dataclass(frozen=True, eq=False)
-class Task:
-    """Everything a scene fixes for the reach task; shared by all envs of a batch."""
+class GoalTask:
+    """What every task shares: a scene's markers and scales, goal vectors, success, the reward sum and
+    HER's relabelling. The reach task (:class:`Task`, force probes) and the tool task
+    (:class:`cavity_env.envs.tools.ToolTask`) add how the agent acts and what it observes, through
+    the hooks the batch core calls (:meth:`new_batch`, :meth:`start`, :meth:`act`,
+    :meth:`observe_step`, :meth:`evaluate_step`)."""
 
     built: BuiltScene
     """The scene with its mesh and physics model."""
     markers: IntArray
     """Marker vertices whose displacement is the goal, (M,), int64."""
-    candidates: IntArray
-    """Vertices a probe may touch, (C,), int64 (the K fixed sites for fixed placement)."""
     normals: FloatArray
     """Outward unit normals of the rest shape, (N, 3), float64."""
     length_scale_m: float
@@ -102,55 +168,33 @@ class Task:
     """The model that settles goals: the physics model in ``[goal] settle_dtype``."""
     site_positions: FloatArray
     """Every vertex's rest position relative to the rest centroid over the bounding radius, (N, 3),
-    float64: what the observation reports for a probe site (from :attr:`geometry`)."""
+    float64: what the observation reports for a site (from :attr:`geometry`)."""
     geometry: Model
     """The physics model's float64 twin, built from the mesh's own positions and masses. The task's
-    geometry comes from it (markers, probe candidates and sites, normals, patch weights, observed site
-    positions, the length scale), so ``[simulation] dtype`` changes the precision of the physics and
-    not which episodes a seed draws."""
+    geometry comes from it (markers, sites, normals, patch weights, observed site positions, the
+    length scale), so ``[simulation] dtype`` changes the precision of the physics and not which
+    episodes a seed draws."""
     simulator: Simulator
     """The scene's physics: one advance is one control period."""
     settle_simulator: Simulator
     """Goal settling: :attr:`settle_model` advanced :attr:`settle_steps` steps in one call."""
 
+    kind: ClassVar[str] = ""
+    """The scene ``kind`` this task runs."""
+    reward_names: ClassVar[tuple[str, ...]] = REWARD_TERMS
+    """Names of the reward terms, in the order they are summed; ``info["reward_<name>"]`` holds each."""
+    extra_info_keys: ClassVar[tuple[str, ...]] = ()
+    """Per-step info keys of this task beyond the shared ones (:func:`cavity_env.envs.core.info_keys`)."""
+
     @classmethod
-    def from_built(cls, built: BuiltScene) -> Task:
-        """Derive the task constants of a built scene (refusing sizes the schema cannot check)."""
-        scene, model = built.scene, built.model
-        if scene.kind != "reach":
-            raise SceneError(
-                f"{scene.source}: scene {scene.name!r} is an experiment (kind = {scene.kind!r}), not an RL"
-                f" task: run it with `cavity-env press-release --scenario {scene.name}`; RL scenes have"
-                " kind = 'reach' (`cavity-env scenes` lists them)",
-                ("kind",),
-            )
-        geometry = model
-        if model.dtype != "float64":
-            wide = replace(scene, simulation=replace(scene.simulation, dtype="float64"))
-            geometry = build_model(wide, built.mesh)
-        probes.check_patch_radius(geometry, scene.probes, scene.source)
-        centroid = geometry.rest_positions.mean(axis=0)
-        scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
-        settle_model = goals.settle_model(model, geometry, scene.goal)
-        settle_steps = goals.settle_steps(scene.goal, scene.simulation)
-        return cls(
-            built=built,
-            markers=goals.marker_vertices(geometry, scene.goal, scene.source),
-            candidates=probes.site_candidates(geometry, scene.probes, scene.source),
-            normals=physics_probes.rest_normals(geometry),
-            length_scale_m=float(scale),
-            settle_steps=settle_steps,
-            settle_model=settle_model,
-            site_positions=(geometry.rest_positions - centroid) / geometry.bounding_radius,
-            geometry=geometry,
-            simulator=built.simulator(),
-            settle_simulator=built.simulator(settle_model, substeps=settle_steps),
-        )
+    def from_built(cls, built: BuiltScene) -> Any:
+        """The task of a built scene."""
+        raise NotImplementedError
 
     @classmethod
     def load(
         cls, scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None
-    ) -> Task:
+    ) -> Any:
         """Load (name, path or :class:`Scene`), override, validate and build a scene into a task."""
         if isinstance(scenario, Scene):
             if overrides:
@@ -171,14 +215,206 @@ class Task:
         return self.built.model
 
     @property
+    def n_markers(self) -> int:
+        """Number of markers M."""
+        return int(self.markers.size)
+
+    @property
+    def goal_dim(self) -> int:
+        """Length of achieved/desired goal vectors, 3 M."""
+        return 3 * self.n_markers
+
+    @property
+    def action_dim(self) -> int:
+        """Length of the action vector."""
+        raise NotImplementedError
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of the ``observation`` vector."""
+        raise NotImplementedError
+
+    @cached_property
+    def velocity_scale(self) -> float:
+        """Factor turning a velocity (m/s) into length-scale units per control period."""
+        return self.scene.simulation.control_dt_s / self.length_scale_m
+
+    @cached_property
+    def marker_rest(self) -> FloatArray:
+        """Rest positions of the markers, (M, 3), in the model's dtype (gathered once, not per step)."""
+        return self.model.rest_positions[self.markers]
+
+    def observation_parts(self) -> list[tuple[str, int]]:
+        """The parts of the ``observation`` vector in order, with their lengths."""
+        raise NotImplementedError
+
+    # -- hooks of the batch core (cavity_env.envs.core) -------------------------------------------
+    def new_batch(self, size: int) -> Any:
+        """B envs at rest with placeholder episodes (a :class:`cavity_env.envs.core.Batch`)."""
+        raise NotImplementedError
+
+    def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Any:
+        """New episodes for ``len(rngs)`` envs, env i drawing from ``rngs[i]``."""
+        raise NotImplementedError
+
+    def start(self, batch: Any, idx: IntArray, episodes: Any, rest: State) -> FloatArray:
+        """Put ``episodes`` into rows ``idx`` of ``batch`` (physics already at ``rest``); returns their
+        observations at rest, (E, obs_dim), float64."""
+        raise NotImplementedError
+
+    def check_action(self, action: Any, batch: int | None = None) -> tuple[FloatArray, BoolArray]:
+        """Validate actions and clip them to [-1, 1]: ``(clipped (B, A) float64, clipped_flag (B,))``.
+
+        ``batch=None`` expects one action of shape (A,); an int B expects (B, A). A wrong shape, a
+        non-numeric dtype or a non-finite element raises ``ValueError`` naming it; nothing is changed,
+        so the next valid step works.
+        """
+        dim = self.action_dim
+        expected = (dim,) if batch is None else (batch, dim)
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(
+                f"action: dtype {arr.dtype} is not a real number type; expected float32 (the action space)"
+                " or another float/int type"
+            )
+        if arr.shape != expected:
+            raise ValueError(f"action: shape {arr.shape}, expected {expected} ({self.action_layout()})")
+        values = arr.astype(np.float64).reshape(-1, dim)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            b, i = (int(j) for j in np.argwhere(bad)[0])
+            where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
+            raise ValueError(f"{where} ({self.component_name(i)}) = {float(values[b, i])}: must be finite")
+        clipped = np.clip(values, -1.0, 1.0)
+        return clipped, np.any(clipped != values, axis=1)
+
+    def action_layout(self) -> str:
+        """The action's layout in words, for error messages."""
+        raise NotImplementedError
+
+    def component_name(self, index: int) -> str:
+        """The name of flat action element ``index``, for error messages."""
+        raise NotImplementedError
+
+    def act(self, batch: Any, action: FloatArray) -> StepValues:
+        """What clipped actions (B, A) do over the next control period."""
+        raise NotImplementedError
+
+    def observe_step(self, new: State, batch: Any, step: StepValues) -> FloatArray:
+        """Observations (B, obs_dim), float64, of the state a step reached (may add sensed values to
+        ``step.values``)."""
+        raise NotImplementedError
+
+    def evaluate_step(self, batch: Any, step: StepValues, unstable: BoolArray) -> Evaluation:
+        """One step's reward terms, success, hold and termination (``batch`` holds the committed goals)."""
+        raise NotImplementedError
+
+    # -- goals, success, reward ---------------------------------------------------------------------
+    def achieved_goal(self, x: FloatArray) -> FloatArray:
+        """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""
+        d = x[:, self.markers] - self.marker_rest
+        return d.reshape(x.shape[0], -1) / self.length_scale_m
+
+    def goal_error_m(self, achieved: Any, desired: Any) -> FloatArray:
+        """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
+        diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
+        per_marker = (diff * diff).reshape(*diff.shape[:-1], -1, 3).sum(axis=-1)
+        # sum / M is np.mean's own arithmetic (the same pairwise sum, one division), without its overhead.
+        return np.sqrt(per_marker.sum(axis=-1) / per_marker.shape[-1]) * self.length_scale_m
+
+    def is_success(self, error_m: FloatArray, unstable: BoolArray, desired: Any = None) -> BoolArray:
+        """Success: the RMS marker error is below ``success_threshold_m`` (and, with ``[goal]
+        success_fraction`` f > 0, below f times the RMS marker displacement of the ``desired`` goal
+        (..., 3 M)), on a step that did not diverge."""
+        goal = self.scene.goal
+        ok = np.asarray(error_m) < goal.success_threshold_m
+        if goal.success_fraction > 0.0:
+            if desired is None:
+                raise ValueError("is_success: [goal] success_fraction > 0 needs the desired goals")
+            size = self.goal_error_m(desired, np.zeros(np.shape(desired)))
+            ok = ok & (np.asarray(error_m) < goal.success_fraction * size)
+        return ok & ~np.asarray(unstable, dtype=bool)
+
+    def goal_terms(self, error_m: Any, success: Any, unstable: Any) -> dict[str, FloatArray]:
+        """The weighted terms every task has, each (...,) float64:
+
+        * ``goal_distance = -goal_distance_weight * error / success_threshold_m``: dense, 1 at the edge
+          of success;
+        * ``success = success_bonus`` while the goal is reached (``success``, from :meth:`is_success`);
+        * ``unstable = -unstable_penalty`` on the step that diverged (bounded).
+        """
+        w: RewardSpec = self.scene.reward
+        err = np.asarray(error_m, dtype=np.float64)
+        bad = np.asarray(unstable, dtype=bool)
+        return {
+            "goal_distance": -w.goal_distance_weight * err / self.scene.goal.success_threshold_m,
+            "success": w.success_bonus * np.asarray(success, dtype=np.float64),
+            "unstable": -w.unstable_penalty * bad.astype(np.float64),
+        }
+
+    def info_terms(self, info: Any, shape: tuple[int, ...]) -> dict[str, FloatArray]:
+        """The weighted goal-independent terms (all but :meth:`goal_terms`) of steps, from their ``info``."""
+        raise NotImplementedError
+
+    def compute_reward(self, achieved: Any, desired: Any, info: Any) -> FloatArray:
+        """Reward for goal vectors (..., 3 M), vectorised: HER relabels goals and calls this.
+
+        The goal-independent terms come from ``info`` (:meth:`info_terms`; ``unstable`` too). An info
+        without them (SB3's ``HerReplayBuffer`` passes empty dicts unless ``copy_info_dict=True``) counts
+        as no effort and no divergence, so the relabelled reward is then its goal terms only; pass
+        ``copy_info_dict=True`` for the exact step reward.
+        """
+        a = self._goal_array("achieved_goal", achieved)
+        d = self._goal_array("desired_goal", desired)
+        if a.shape != d.shape:
+            raise ValueError(f"desired_goal: shape {d.shape} differs from achieved_goal's {a.shape}")
+        err = self.goal_error_m(a, d)
+        fixed = self.info_terms(info, err.shape)
+        unstable = _info_field(info, "unstable", err.shape, bool, False)
+        terms = {**self.goal_terms(err, self.is_success(err, unstable, d), unstable), **fixed}
+        return total_reward({name: terms[name] for name in self.reward_names})
+
+    def _goal_array(self, name: str, value: Any) -> FloatArray:
+        """A goal vector (..., 3 M) as float64, checked: numeric, the right last axis, finite."""
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{name}: not an array of numbers ({err})") from None
+        if arr.ndim == 0 or arr.shape[-1] != self.goal_dim:
+            raise ValueError(f"{name}: shape {arr.shape}: its last axis must be 3 M = {self.goal_dim}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name}: must be finite (it holds NaN or inf)")
+        return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Task(GoalTask):
+    """Everything a scene fixes for the reach task (force probes); shared by all envs of a batch."""
+
+    candidates: IntArray
+    """Vertices a probe may touch, (C,), int64 (the K fixed sites for fixed placement)."""
+
+    kind: ClassVar[str] = "reach"
+
+    @classmethod
+    def from_built(cls, built: BuiltScene) -> Task:
+        """Derive the task constants of a built scene (refusing sizes the schema cannot check)."""
+        scene = built.scene
+        check_kind(scene, cls.kind)
+        constants = task_constants(built)
+        geometry = constants["geometry"]
+        probes.check_patch_radius(geometry, scene.probes, scene.source)
+        return cls(candidates=probes.site_candidates(geometry, scene.probes, scene.source), **constants)
+
+    @property
     def n_probes(self) -> int:
         """Number of probes K."""
         return self.scene.probes.count
 
     @property
-    def n_markers(self) -> int:
-        """Number of markers M."""
-        return int(self.markers.size)
+    def n_sites(self) -> int:
+        """Sites per episode (one per probe)."""
+        return self.n_probes
 
     @property
     def components(self) -> int:
@@ -191,24 +427,63 @@ class Task:
         return self.n_probes * self.components
 
     @property
-    def goal_dim(self) -> int:
-        """Length of achieved/desired goal vectors, 3 M."""
-        return 3 * self.n_markers
-
-    @property
     def obs_dim(self) -> int:
         """Length of the ``observation`` vector, 6 M + 9 K (see :func:`observation_layout`)."""
         return 6 * self.n_markers + 9 * self.n_probes
 
-    @cached_property
-    def velocity_scale(self) -> float:
-        """Factor turning a velocity (m/s) into length-scale units per control period."""
-        return self.scene.simulation.control_dt_s / self.length_scale_m
+    def observation_parts(self) -> list[tuple[str, int]]:
+        """The parts of the ``observation`` vector in order, with their lengths."""
+        m3, k3 = 3 * self.n_markers, 3 * self.n_probes
+        names = ("marker_displacement", "marker_velocity", "probe_site", "probe_normal", "probe_force")
+        return list(zip(names, (m3, m3, k3, k3, k3), strict=True))
 
-    @cached_property
-    def marker_rest(self) -> FloatArray:
-        """Rest positions of the markers, (M, 3), in the model's dtype (gathered once, not per step)."""
-        return self.model.rest_positions[self.markers]
+    def action_layout(self) -> str:
+        """``"K probes x P components"``."""
+        return f"{self.n_probes} probes x {self.components} components"
+
+    def component_name(self, index: int) -> str:
+        """``"probe k <component>"`` for flat action element ``index``."""
+        return probes.component_name(self.scene.probes, index)
+
+    # -- hooks of the batch core ------------------------------------------------------------------
+    def new_batch(self, size: int) -> Any:
+        """B envs at rest, placeholder sites, zero goals: a :class:`~cavity_env.envs.core.ReachBatch`."""
+        from cavity_env.envs.core import ReachBatch, shared_fields
+
+        k = self.n_probes
+        sites = np.broadcast_to(self.candidates[:k], (size, k)).copy()
+        return ReachBatch(
+            **shared_fields(self, size),
+            sites=sites,
+            frames=physics_probes.contact_frames(self.normals, sites),
+            weights=physics_probes.patch_weights(self.geometry, sites, self.scene.probes.patch_radius_m),
+            forces=np.zeros((size, k, 3)),
+            goal_action=np.zeros((size, self.action_dim)),
+        )
+
+    def start(self, batch: Any, idx: IntArray, episodes: Any, rest: State) -> FloatArray:
+        """Probe sites, frames, weights and goals of ``episodes`` into rows ``idx``; observations at rest."""
+        batch.sites[idx] = episodes.sites
+        batch.frames[idx] = episodes.frames
+        batch.weights[idx] = episodes.weights
+        batch.forces[idx] = 0.0
+        batch.goal_action[idx] = episodes.goal_action
+        batch.desired[idx] = episodes.desired
+        return self.observe(rest.x, rest.v, episodes.sites, batch.forces[idx])
+
+    def act(self, batch: Any, action: FloatArray) -> StepValues:
+        """Probe forces from clipped actions, spread over their patches as external forces."""
+        forces = self.probe_forces(batch.frames, action)
+        f_ext = physics_probes.vertex_forces(batch.weights, forces)
+        return StepValues(Control(f_ext), {"forces": forces})
+
+    def observe_step(self, new: State, batch: Any, step: StepValues) -> FloatArray:
+        """:meth:`observe` of the new state with the step's probe forces."""
+        return self.observe(new.x, new.v, batch.sites, step.values["forces"])
+
+    def evaluate_step(self, batch: Any, step: StepValues, unstable: BoolArray) -> Evaluation:
+        """:meth:`evaluate` with the step's probe forces."""
+        return self.evaluate(batch.achieved, batch.desired, step.values["forces"], unstable, batch.hold)
 
     # -- episodes -------------------------------------------------------------------------------
     def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
@@ -240,48 +515,11 @@ class Task:
         return Episodes(sites=sites, frames=frames, weights=weights, goal_action=goal_action, desired=desired)
 
     # -- actions ---------------------------------------------------------------------------------
-    def check_action(self, action: Any, batch: int | None = None) -> tuple[FloatArray, BoolArray]:
-        """Validate actions and clip them to [-1, 1]: ``(clipped (B, K * P) float64, clipped_flag (B,))``.
-
-        ``batch=None`` expects one action of shape (K * P,); an int B expects (B, K * P). A wrong shape,
-        a non-numeric dtype or a non-finite element raises ``ValueError`` naming it; nothing is
-        changed, so the next valid step works.
-        """
-        dim = self.action_dim
-        expected = (dim,) if batch is None else (batch, dim)
-        arr = np.asarray(action)
-        if arr.dtype.kind not in "fiu":
-            raise ValueError(
-                f"action: dtype {arr.dtype} is not a real number type; expected float32 (the action space)"
-                " or another float/int type"
-            )
-        if arr.shape != expected:
-            raise ValueError(
-                f"action: shape {arr.shape}, expected {expected} ({self.n_probes} probes x"
-                f" {self.components} components)"
-            )
-        values = arr.astype(np.float64).reshape(-1, dim)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            b, i = (int(j) for j in np.argwhere(bad)[0])
-            where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
-            raise ValueError(
-                f"{where} ({probes.component_name(self.scene.probes, i)}) = {float(values[b, i])}: must be"
-                " finite"
-            )
-        clipped = np.clip(values, -1.0, 1.0)
-        return clipped, np.any(clipped != values, axis=1)
-
     def probe_forces(self, frames: FloatArray, action: FloatArray) -> FloatArray:
         """Probe forces in the world frame, (B, K, 3), N, from clipped actions (B, K * P)."""
         return probes.action_to_forces(self.scene.probes, frames, action)
 
     # -- observation -----------------------------------------------------------------------------
-    def achieved_goal(self, x: FloatArray) -> FloatArray:
-        """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""
-        d = x[:, self.markers] - self.marker_rest
-        return d.reshape(x.shape[0], -1) / self.length_scale_m
-
     def observe(self, x: FloatArray, v: FloatArray, sites: IntArray, forces: FloatArray) -> FloatArray:
         """The flat ``observation`` vectors, (B, 6 M + 9 K), float64 (cast to float32 by the caller).
 
@@ -298,43 +536,23 @@ class Task:
         return np.concatenate(parts, axis=1)
 
     # -- reward, success, ending -----------------------------------------------------------------
-    def goal_error_m(self, achieved: Any, desired: Any) -> FloatArray:
-        """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
-        diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
-        per_marker = (diff * diff).reshape(*diff.shape[:-1], -1, 3).sum(axis=-1)
-        # sum / M is np.mean's own arithmetic (the same pairwise sum, one division), without its overhead.
-        return np.sqrt(per_marker.sum(axis=-1) / per_marker.shape[-1]) * self.length_scale_m
-
     def effort(self, forces: FloatArray) -> FloatArray:
         """Mean over probes of ``(|F_k| / max_force_n)^2``, (B,), from forces (B, K, 3) in N."""
         f = forces / self.scene.probes.max_force_n
         per_probe = (f * f).sum(axis=-1)
         return per_probe.sum(axis=-1) / per_probe.shape[-1]
 
-    def is_success(self, error_m: FloatArray, unstable: BoolArray) -> BoolArray:
-        """Success: the RMS marker error is below ``success_threshold_m`` and the step did not diverge."""
-        return (np.asarray(error_m) < self.scene.goal.success_threshold_m) & ~np.asarray(unstable, dtype=bool)
-
     def reward_terms(
         self, error_m: FloatArray, effort_value: FloatArray, unstable: BoolArray, success: BoolArray
     ) -> dict[str, FloatArray]:
         """The named reward terms, weighted, each (...,) float64; the reward is their sum.
 
-        * ``goal_distance = -goal_distance_weight * error / success_threshold_m``: dense, 1 at the edge
-          of success;
-        * ``effort = -effort_weight * mean_k (|F_k| / max_force_n)^2``;
-        * ``success = success_bonus`` while the goal is reached (``success``, from :meth:`is_success`);
-        * ``unstable = -unstable_penalty`` on the step that diverged (bounded).
+        :meth:`GoalTask.goal_terms` (goal_distance, success, unstable) and
+        ``effort = -effort_weight * mean_k (|F_k| / max_force_n)^2``.
         """
-        w: RewardSpec = self.scene.reward
-        err = np.asarray(error_m, dtype=np.float64)
-        bad = np.asarray(unstable, dtype=bool)
-        return {
-            "goal_distance": -w.goal_distance_weight * err / self.scene.goal.success_threshold_m,
-            "effort": -w.effort_weight * np.asarray(effort_value, dtype=np.float64),
-            "success": w.success_bonus * np.asarray(success, dtype=np.float64),
-            "unstable": -w.unstable_penalty * bad.astype(np.float64),
-        }
+        terms = self.goal_terms(error_m, success, unstable)
+        effort = -self.scene.reward.effort_weight * np.asarray(effort_value, dtype=np.float64)
+        return {name: effort if name == "effort" else terms[name] for name in self.reward_names}
 
     def evaluate(
         self,
@@ -351,7 +569,7 @@ class Task:
         """
         err = self.goal_error_m(achieved, desired)
         effort_value = self.effort(forces)
-        success = self.is_success(err, unstable)
+        success = self.is_success(err, unstable, desired)
         terms = self.reward_terms(err, effort_value, unstable, success)
         held = np.where(success, hold + 1, 0)
         hold_limit = self.scene.episode.hold_steps
@@ -365,44 +583,41 @@ class Task:
             terminated=unstable | ((hold_limit > 0) & (held >= hold_limit)),
         )
 
-    def compute_reward(self, achieved: Any, desired: Any, info: Any) -> FloatArray:
-        """Reward for goal vectors (..., 3 M), vectorised: HER relabels goals and calls this.
-
-        The goal-independent terms come from ``info``: ``action_effort`` and ``unstable``. An info without
-        them (SB3's ``HerReplayBuffer`` passes empty dicts unless ``copy_info_dict=True``) counts as no
-        effort and no divergence, so the relabelled reward is then its goal terms only; pass
-        ``copy_info_dict=True`` for the exact step reward.
-        """
-        a = self._goal_array("achieved_goal", achieved)
-        d = self._goal_array("desired_goal", desired)
-        if a.shape != d.shape:
-            raise ValueError(f"desired_goal: shape {d.shape} differs from achieved_goal's {a.shape}")
-        err = self.goal_error_m(a, d)
-        effort_value = _info_field(info, "action_effort", err.shape, np.float64, 0.0)
-        unstable = _info_field(info, "unstable", err.shape, bool, False)
+    def info_terms(self, info: Any, shape: tuple[int, ...]) -> dict[str, FloatArray]:
+        """The effort term from ``info["action_effort"]`` (the step's unweighted effort; 0 if absent)."""
+        effort_value = _info_field(info, "action_effort", shape, np.float64, 0.0)
         if not np.all(np.isfinite(effort_value)) or np.any(effort_value < 0.0):
             raise ValueError("info['action_effort'] must be finite and >= 0 (the step's unweighted effort)")
-        return total_reward(self.reward_terms(err, effort_value, unstable, self.is_success(err, unstable)))
-
-    def _goal_array(self, name: str, value: Any) -> FloatArray:
-        """A goal vector (..., 3 M) as float64, checked: numeric, the right last axis, finite."""
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"{name}: not an array of numbers ({err})") from None
-        if arr.ndim == 0 or arr.shape[-1] != self.goal_dim:
-            raise ValueError(f"{name}: shape {arr.shape}: its last axis must be 3 M = {self.goal_dim}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"{name}: must be finite (it holds NaN or inf)")
-        return arr
+        return {"effort": -self.scene.reward.effort_weight * np.asarray(effort_value, dtype=np.float64)}
 
 
-def load_task(scenario: str | os.PathLike[str] | Scene, overrides: Mapping[str, Any] | None = None) -> Task:
-    """:meth:`Task.load`: a scene (name, path or :class:`Scene`) with overrides, built into a task."""
-    return Task.load(scenario, overrides)
+def load_task(
+    scenario: str | os.PathLike[str] | Scene,
+    overrides: Mapping[str, Any] | None = None,
+    kind: str | None = None,
+) -> Any:
+    """The task of a scene (name, path or :class:`Scene`) with overrides: a :class:`Task` for a
+    ``reach`` scene, a :class:`~cavity_env.envs.tools.ToolTask` for a ``tool_reach`` one. ``kind``
+    refuses any other kind, naming the env that runs it."""
+    scene = scenario if isinstance(scenario, Scene) else load_scene(scenario, overrides)
+    if isinstance(scenario, Scene) and overrides:
+        raise ValueError("overrides apply to a scene name or path, not to a Scene object")
+    if kind is not None:
+        check_kind(scene, kind)
+    return task_class(scene).from_built(build_scene(scene))
 
 
-def observation_space(task: Task) -> spaces.Dict:
+def task_class(scene: Scene) -> type[GoalTask]:
+    """The task class of a scene's kind (an experiment scene is refused, saying how to run it)."""
+    if scene.kind == "tool_reach":
+        from cavity_env.envs.tools import ToolTask
+
+        return ToolTask
+    check_kind(scene, "reach")
+    return Task
+
+
+def observation_space(task: GoalTask) -> spaces.Dict:
     """One env's goal-conditioned observation space: float32 vectors bounded by :data:`OBS_LIMIT`."""
     bound = np.float32(OBS_LIMIT)
 
@@ -418,17 +633,16 @@ def observation_space(task: Task) -> spaces.Dict:
     )
 
 
-def action_space(task: Task) -> spaces.Box:
-    """One env's action space: float32 in [-1, 1], K * P components (scaled to newtons inside)."""
+def action_space(task: GoalTask) -> spaces.Box:
+    """One env's action space: float32 in [-1, 1] (scaled to newtons or metres per second inside)."""
     return spaces.Box(-1.0, 1.0, shape=(task.action_dim,), dtype=np.float32)
 
 
-def observation_layout(task: Task) -> dict[str, slice]:
-    """Where each part lies in the flat ``observation`` vector."""
-    m3, k3 = 3 * task.n_markers, 3 * task.n_probes
-    bounds = np.cumsum([0, m3, m3, k3, k3, k3])
-    names = ("marker_displacement", "marker_velocity", "probe_site", "probe_normal", "probe_force")
-    return {name: slice(int(bounds[i]), int(bounds[i + 1])) for i, name in enumerate(names)}
+def observation_layout(task: GoalTask) -> dict[str, slice]:
+    """Where each part lies in the flat ``observation`` vector (the task's ``observation_parts``)."""
+    parts = task.observation_parts()
+    bounds = np.cumsum([0, *(size for _, size in parts)])
+    return {name: slice(int(bounds[i]), int(bounds[i + 1])) for i, (name, _) in enumerate(parts)}
 
 
 def in_bounds(values: FloatArray) -> BoolArray:
@@ -438,9 +652,11 @@ def in_bounds(values: FloatArray) -> BoolArray:
 
 
 def total_reward(terms: Mapping[str, FloatArray]) -> FloatArray:
-    """Sum of the terms in :data:`REWARD_TERMS` order (a fixed order keeps it bit-reproducible)."""
-    out = np.asarray(terms[REWARD_TERMS[0]], dtype=np.float64)
-    for name in REWARD_TERMS[1:]:
+    """Sum of the terms in their order (the task's ``reward_names``; a fixed order keeps it
+    bit-reproducible)."""
+    names = list(terms)
+    out = np.asarray(terms[names[0]], dtype=np.float64)
+    for name in names[1:]:
         out = out + terms[name]
     return out
 
@@ -502,13 +718,14 @@ class ResetOptions:
     """Per-reset choices, checked (see :func:`reset_options`)."""
 
     sites: IntArray | None = None
-    """Probe site vertices for the new episodes, (K,) for every env or (E, K) one row per env reset."""
+    """Site vertices for the new episodes (one per probe or tool), (K,) for every env or (E, K) one row
+    per env reset."""
     material_scale: float | None = None
     """Factor on every stiffness of the material (ks, ks_shape, bulk modulus) for the new episodes."""
 
 
 def reset_options(
-    task: Task, options: Mapping[str, Any] | None, allowed_extra: Sequence[str] = ()
+    task: Any, options: Mapping[str, Any] | None, allowed_extra: Sequence[str] = ()
 ) -> ResetOptions:
     """Check a ``reset(options=...)`` mapping: unknown keys, site indices and the scale, with clear errors."""
     if options is None:
@@ -524,7 +741,7 @@ def reset_options(
     sites = None
     if options.get("sites") is not None:
         raw = np.asarray(options["sites"])
-        k = task.n_probes
+        k = task.n_sites
         if raw.dtype.kind not in "iu" or raw.ndim not in (1, 2) or raw.shape[-1] != k:
             raise ValueError(
                 f"reset options: sites must be {k} vertex indices (or rows of them), got {raw!r}"
@@ -532,8 +749,9 @@ def reset_options(
         bad = sorted(set(raw.reshape(-1).tolist()) - set(task.candidates.tolist()))
         if bad:
             raise ValueError(
-                f"reset options: sites {bad} are not probe candidates of this scene (its [probes] region"
-                f" allows {task.candidates.size} vertices; Task.candidates lists them)"
+                f"reset options: sites {bad} are not {'tool' if task.kind == 'tool_reach' else 'probe'}"
+                f" candidates of this scene (its region allows {task.candidates.size} vertices;"
+                " task.candidates lists them)"
             )
         rows = raw.reshape(-1, k)
         if any(len(set(row.tolist())) != k for row in rows):
@@ -549,13 +767,13 @@ def reset_options(
     return ResetOptions(sites=sites, material_scale=scale)
 
 
-def scaled_task(task: Task, scale: float) -> Task:
+def scaled_task(task: Any, scale: float) -> Any:
     """The task on the same scene with every stiffness times ``scale`` (refused past the stable step)."""
     base = task.scene.material
     material = replace(
         base, ks=base.ks * scale, ks_shape=base.ks_shape * scale, bulk_modulus_pa=base.bulk_modulus_pa * scale
     )
     try:
-        return Task.from_built(build_scene(replace(task.scene, material=material)))
+        return type(task).from_built(build_scene(replace(task.scene, material=material)))
     except SceneError as err:
         raise ValueError(f"reset options: material_scale = {scale:g}: {err}") from err

@@ -167,6 +167,8 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         "render_fps": 25,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
+    task_kind = "reach"
+    """The scene kind this env runs (another kind is refused, naming its env)."""
 
     def __init__(
         self,
@@ -199,7 +201,8 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
         except ValueError:
             allowed = [m.value for m in AutoresetMode]
             raise ValueError(f"autoreset_mode: {autoreset_mode!r} is not one of {allowed}") from None
-        self.task = load_task(scenario, T.split_overrides(type(self).__name__, overrides, dotted))
+        overrides = T.split_overrides(type(self).__name__, overrides, dotted)
+        self.task = load_task(scenario, overrides, kind=self.task_kind)
         self._tasks = {1.0: self.task}
         self.num_envs = int(num_envs)
         scene_limit = self.task.scene.episode.max_steps
@@ -454,7 +457,9 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
             out, terminated, truncated = self._step_core(actions)
             reward = out.pop("reward")
             stepped = np.flatnonzero(~resetting).astype(np.int64)
-            infos = _vector_info(self.num_envs, {k: v[stepped] for k, v in out.items()}, stepped, {})
+            infos: dict[str, Any] = {}
+            if stepped.size:  # as SyncVectorEnv: no step keys when every env resets on this step
+                _vector_info(self.num_envs, {k: v[stepped] for k, v in out.items()}, stepped, infos)
             if resetting.any():
                 # NEXT_STEP: these envs ended last step; this step resets them instead (their physics
                 # step above is discarded by the reset), with reward 0 and no end flags.

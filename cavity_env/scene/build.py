@@ -6,6 +6,7 @@ masses lumped, and the step checked against the integrator's stable-step estimat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import cast
@@ -13,10 +14,11 @@ from typing import cast
 import numpy as np
 
 from cavity_env.mesh import MeshError, SurfaceMesh, build_topology, cap_vertices, load_mesh, primitive
+from cavity_env.physics.contact import ContactLaw, Planes, Tools
 from cavity_env.physics.model import IntArray, Model
 from cavity_env.physics.presets import resolve_preset
 from cavity_env.physics.simulator import Simulator
-from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
+from cavity_env.physics.stable_step import TopMode, max_tool_speed, stable_dt, top_mode
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.load import check_step_counts
 from cavity_env.scene.spec import IntegratorName, Scene
@@ -89,6 +91,53 @@ def pinned_vertices(scene: Scene, mesh: SurfaceMesh) -> IntArray:
     return np.unique(np.concatenate(caps))
 
 
+def contact_law(scene: Scene) -> ContactLaw:
+    """The scene's ``[contact]`` law."""
+    c = scene.contact
+    return ContactLaw(
+        stiffness=c.stiffness,
+        exponent=c.exponent,
+        damping=c.damping,
+        friction=c.friction,
+        slip_velocity=c.slip_velocity_m_s,
+    )
+
+
+def scene_tools(scene: Scene) -> Tools | None:
+    """The scene's ``[tools]`` as physics :class:`~cavity_env.physics.contact.Tools`, or None."""
+    spec = scene.tools
+    if spec is None:
+        return None
+    count = spec.count
+    length = spec.length_m if spec.shape == "capsule" else 0.0
+    return Tools(
+        radius_m=np.full(count, spec.radius_m),
+        length_m=np.full(count, length),
+        axis=np.tile(np.asarray(spec.axis, np.float64), (count, 1)),
+        law=contact_law(scene),
+    )
+
+
+def scene_planes(scene: Scene, mesh: SurfaceMesh) -> Planes | None:
+    """The scene's ``[planes]``: the support plane(s) under the pinned cap(s), then the listed ones."""
+    spec = scene.planes
+    points: list[np.ndarray] = []
+    normals: list[np.ndarray] = []
+    if spec.support:
+        rest = np.asarray(mesh.vertices, np.float64)
+        ends = [np.asarray(scene.support.direction, np.float64)]
+        if scene.support.pin == "both_ends":
+            ends.append(-ends[0])
+        for d in ends:
+            points.append(rest[int(np.argmax(rest @ d))])
+            normals.append(-d)
+    points += [np.asarray(p, np.float64) for p in spec.points_m]
+    normals += [np.asarray(n, np.float64) for n in spec.normals]
+    if not points:
+        return None
+    return Planes(point_m=np.stack(points), normal=np.stack(normals), law=contact_law(scene))
+
+
 def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
     """The physics model of the scene (no stability check)."""
     mesh = build_mesh(scene) if mesh is None else mesh
@@ -110,6 +159,8 @@ def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
         gravity=scene.simulation.gravity_m_s2,
         terms=scene.terms,
         dtype=scene.simulation.dtype,
+        tools=scene_tools(scene),
+        planes=scene_planes(scene, mesh),
     )
 
 
@@ -148,7 +199,8 @@ def build_scene(scene: Scene) -> BuiltScene:
     overridden."""
     mesh = build_mesh(scene)
     model = build_model(scene, mesh)
-    mode = top_mode(model)
+    depth = scene.contact.max_penetration_m
+    mode = top_mode(model, depth if depth > 0.0 else None)
     scene = apply_preset(scene, model, mode)
     check_step_counts(scene)  # again: a preset may have shortened the step
     sim = scene.simulation
@@ -161,4 +213,26 @@ def build_scene(scene: Scene) -> BuiltScene:
             f" ratio {mode.damping_ratio:.3g}); lower dt_s, pick another integrator, or set"
             " allow_unstable_dt = true"
         )
+    check_tool_speed(scene, model)
     return BuiltScene(scene=scene, mesh=mesh, model=model, top_mode=mode, stable_dt_s=limit)
+
+
+def check_tool_speed(scene: Scene, model: Model) -> None:
+    """Refuse ``[tools] max_speed_m_s`` past the speed at which a tool could tunnel at the scene's step.
+
+    A full action moves a tool by ``max_speed_m_s`` along each axis at once, ``sqrt(3)`` times it in
+    all (:func:`~cavity_env.physics.stable_step.max_tool_speed` states the bound).
+    """
+    if scene.tools is None:
+        return
+    sim = scene.simulation
+    limit = max_tool_speed(model, sim.dt_s)
+    top = math.sqrt(3.0) * scene.tools.max_speed_m_s
+    if top > limit:
+        raise SceneError(
+            f"{scene.source}: [tools] max_speed_m_s = {scene.tools.max_speed_m_s:g}: a full action moves"
+            f" a tool at {top:.3g} m/s (sqrt(3) x max_speed_m_s), past the no-tunnelling speed"
+            f" {limit:.3g} m/s of this contact law and mass at dt_s = {sim.dt_s:g} s; allowed:"
+            f" max_speed_m_s <= {limit / math.sqrt(3.0):.3g}, or stiffen [contact] stiffness, or lower dt_s",
+            ("tools.max_speed_m_s", "simulation.dt_s", "contact.stiffness"),
+        )

@@ -151,6 +151,12 @@ def _directions(scene: Scene) -> list[tuple[str, str, Vec3]]:
             ("press", "direction", scene.press.direction),
             ("press", "patch_direction", scene.press.patch_direction),
         ]
+    if scene.tools is not None:
+        found += [
+            ("tools", "axis", scene.tools.axis),
+            ("tools", "region_direction", scene.tools.region_direction),
+        ]
+    found += [("planes", f"normals[{i}]", n) for i, n in enumerate(scene.planes.normals)]
     return found
 
 
@@ -179,7 +185,14 @@ def normalise_directions(scene: Scene) -> Scene:
             press, direction=units["press", "direction"], patch_direction=units["press", "patch_direction"]
         )
     support = replace(scene.support, direction=units["support", "direction"])
-    return replace(scene, support=support, probes=probes, press=press)
+    tools = scene.tools
+    if tools is not None:
+        tools = replace(
+            tools, axis=units["tools", "axis"], region_direction=units["tools", "region_direction"]
+        )
+    normals = tuple(units["planes", f"normals[{i}]"] for i in range(len(scene.planes.normals)))
+    planes = replace(scene.planes, normals=normals)
+    return replace(scene, support=support, probes=probes, press=press, tools=tools, planes=planes)
 
 
 def _check_steps(src: str, table: str, key: str, duration_s: float, dt_s: float, limit: int) -> None:
@@ -215,10 +228,49 @@ def check_step_counts(scene: Scene) -> None:
         )
 
 
+def _check_range(src: str, table: str, key: str, pair: tuple[float, float]) -> None:
+    """Refuse a ``[lo, hi]`` range whose low end exceeds its high end."""
+    lo, hi = pair
+    if lo > hi:
+        raise SceneError(
+            f"{src}: [{table}] {key} = {[lo, hi]}: the low end exceeds the high end", [f"{table}.{key}"]
+        )
+
+
+def check_contact(scene: Scene) -> None:
+    """Cross-field checks of ``[tools]`` and ``[planes]``: which kinds take tools, matching plane lists,
+    a support plane with a support to lie under."""
+    src, tools, planes = scene.source, scene.tools, scene.planes
+    if scene.kind == "tool_reach" and tools is None:
+        raise SceneError(f"{src}: top level: kind = 'tool_reach' needs a [tools] table", ("kind",))
+    if scene.kind != "tool_reach" and tools is not None:
+        raise SceneError(
+            f"{src}: [tools]: only a kind = 'tool_reach' scene (`CavityToolReach-v0`) has tools; this one is"
+            f" kind = {scene.kind!r}",
+            ("tools", "kind"),
+        )
+    if len(planes.points_m) != len(planes.normals):
+        raise SceneError(
+            f"{src}: [planes] points_m and normals: {len(planes.points_m)} points and {len(planes.normals)}"
+            " normals; give one normal per point",
+            ("planes.points_m", "planes.normals"),
+        )
+    if planes.support and scene.support.pin not in ("cap", "both_ends"):
+        raise SceneError(
+            f"{src}: [planes] support = true: needs a pinned cap to lie under ([support] pin = 'cap' or"
+            f" 'both_ends'), got pin = {scene.support.pin!r}",
+            ("planes.support", "support.pin"),
+        )
+    if tools is not None:
+        _check_range(src, "tools", "goal_depth_range_m", tools.goal_depth_range_m)
+        _check_range(src, "tools", "standoff_range_m", tools.standoff_range_m)
+
+
 def check_scene(scene: Scene) -> None:
     """Cross-field checks that a single key's range cannot express."""
     if scene.kind == "experiment" and scene.press is None:
         raise SceneError(f"{scene.source}: top level: kind = 'experiment' needs a [press] table", ("kind",))
+    check_contact(scene)
     src = scene.source
     probes = scene.probes
     if probes.placement == "fixed" and len(probes.directions) != probes.count:
@@ -232,12 +284,7 @@ def check_scene(scene: Scene) -> None:
             f"{src}: [support] indices: empty, but pin = 'indices' needs at least one vertex",
             ["support.indices", "support.pin"],
         )
-    lo, hi = scene.goal.force_fraction_range
-    if lo > hi:
-        raise SceneError(
-            f"{src}: [goal] force_fraction_range = {[lo, hi]}: the low end exceeds the high end",
-            ["goal.force_fraction_range"],
-        )
+    _check_range(src, "goal", "force_fraction_range", scene.goal.force_fraction_range)
     if scene.press is not None and not scene.press.press_s < scene.press.duration_s:
         raise SceneError(
             f"{src}: [press] press_s = {scene.press.press_s}: must be shorter than duration_s ="

@@ -189,6 +189,13 @@ class GoalSpec:
         ge=1e-9,
         le=1e3,
     )
+    success_fraction: float = spec(
+        0.0,
+        doc="Success also needs the RMS marker error below this fraction of the goal's own RMS marker"
+        " displacement (0 = off): a small goal is then not reached by staying at rest.",
+        ge=0.0,
+        le=1.0,
+    )
     displacement_scale_m: float = spec(
         0.0,
         doc="Length dividing marker displacements in observations and goals (order-1 scaling);"
@@ -211,6 +218,13 @@ class RewardSpec:
     )
     success_bonus: float = spec(1.0, doc="Reward while the goal is reached.", ge=0.0, le=MAX_WEIGHT)
     unstable_penalty: float = spec(10.0, doc="Penalty when the simulation diverges.", ge=0.0, le=MAX_WEIGHT)
+    unsafe_force_weight: float = spec(
+        1.0,
+        doc="Tool scenes: weight of -(sum over tools of the contact force above [tools] safe_force_n, over"
+        " it, capped at 10 per tool).",
+        ge=0.0,
+        le=MAX_WEIGHT,
+    )
 
 
 @dataclass(frozen=True)
@@ -255,6 +269,174 @@ class PressSpec:
 
 
 @dataclass(frozen=True)
+class ContactSpec:
+    """``[contact]``: the contact law of the tools and the planes (Hunt & Crossley normal force,
+    regularised Coulomb friction; :class:`cavity_env.physics.contact.ContactLaw`).
+
+    Used only by a scene with ``[tools]`` or ``[planes]``; a scene without either models no contact.
+    """
+
+    stiffness: float = spec(
+        1.6e4,
+        doc="k in the normal force f_n = k delta^e (1 + c delta_dot), delta the penetration in m.",
+        unit="N/m^e",
+        gt=0.0,
+        le=1e12,
+    )
+    exponent: float = spec(
+        1.5,
+        doc="e: 1.5 is Hertz's for a sphere; e > 1 makes the force smooth at first touch.",
+        ge=1.0,
+        le=3.0,
+    )
+    damping: float = spec(
+        0.0,
+        doc="c: the force grows by 1 + c delta_dot while penetrating (never pulls).",
+        unit="s/m",
+        ge=0.0,
+        le=1e4,
+    )
+    friction: float = spec(0.0, doc="Coulomb coefficient mu: |f_t| <= mu f_n.", ge=0.0, le=10.0)
+    slip_velocity_m_s: float = spec(
+        0.01,
+        doc="Regularisation of friction's direction: under a steady tangential load F < mu f_n a contact"
+        " creeps at about slip_velocity_m_s x F / (mu f_n).",
+        unit="m/s",
+        gt=0.0,
+        le=10.0,
+    )
+    max_penetration_m: float = spec(
+        0.0,
+        doc="Deepest penetration the stable-step estimate allows for (the contact is stiffer the deeper it"
+        " goes); 0 = the smallest tool radius, or a quarter of the mean edge length with planes only.",
+        unit="m",
+        ge=0.0,
+        le=1.0,
+    )
+
+
+@dataclass(frozen=True)
+class PlanesSpec:
+    """``[planes]``: static half-space colliders, in contact with every vertex (a table, the support)."""
+
+    support: bool = spec(
+        False,
+        doc="A plane under the pinned region: through the rest vertex farthest along [support] direction,"
+        " facing back along it, so the organ piles against its support instead of passing through it"
+        " (needs pin = 'cap' or 'both_ends').",
+    )
+    points_m: tuple[Vec3, ...] = spec((), doc="A point on each further plane.", unit="m")
+    normals: tuple[Vec3, ...] = spec(
+        (), doc="Normal of each further plane, towards the free side (one per point; any non-zero length)."
+    )
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """``[tools]``: rigid kinematic instruments the agent moves (``CavityToolReach-v0``).
+
+    Each tool is a ball of ``radius_m`` (a sphere-tipped probe) or a capsule, the ball swept along a
+    shaft of ``length_m`` from the tip along ``axis``. Tools translate and never rotate. An episode
+    draws one touch site per tool in the region (rest normals within ``region_angle_deg`` of
+    ``region_direction``), a goal push (the tool's ball reaching ``goal_depth_range_m`` below the rest
+    surface at its site, settled with the scene's physics) and a start ``standoff_range_m`` off the
+    surface along the site's normal.
+    """
+
+    count: int = spec(1, doc="Number of tools T.", ge=1, le=4)
+    shape: Literal["sphere", "capsule"] = spec("sphere", doc="sphere: a ball; capsule: a ball on a shaft.")
+    radius_m: float = spec(0.005, doc="Radius of the tool's ball (and shaft).", unit="m", gt=0.0, le=1.0)
+    length_m: float = spec(
+        0.05,
+        doc="Shaft length of a capsule from its tip along axis (a sphere has none).",
+        unit="m",
+        gt=0.0,
+        le=10.0,
+    )
+    axis: Vec3 = spec(
+        (0.0, 0.0, 1.0),
+        doc="Direction from the tip along the shaft, towards where the tools come from (any non-zero"
+        " length); force control pushes along minus it.",
+    )
+    control: Literal["velocity", "force"] = spec(
+        "velocity",
+        doc="velocity: the action is each tool's velocity (x, y, z) over the control period; force:"
+        " admittance - the first component commands the push force along -axis, the tool moves along it"
+        " at admittance_m_s_n x (commanded - sensed force), bounded by max_speed_m_s, the other two move it"
+        " across the axis.",
+    )
+    max_speed_m_s: float = spec(
+        0.05,
+        doc="Speed of a tool at a full action component; at most the no-tunnelling speed of the scene's"
+        " step divided by sqrt(3) (checked at load).",
+        unit="m/s",
+        gt=0.0,
+        le=100.0,
+    )
+    max_force_n: float = spec(
+        0.5,
+        doc="Force control: the push force commanded by a full first component.",
+        unit="N",
+        gt=0.0,
+        le=1e6,
+    )
+    admittance_m_s_n: float = spec(
+        0.2, doc="Force control: axial speed per newton of force error.", unit="m/(s N)", gt=0.0, le=1e6
+    )
+    safe_force_n: float = spec(
+        0.5,
+        doc="Contact force on a tool above which it harms the tissue (the unsafe_force reward term).",
+        unit="N",
+        gt=0.0,
+        le=1e6,
+    )
+    terminate_on_unsafe: bool = spec(False, doc="End the episode when a tool's force exceeds safe_force_n.")
+    region_direction: Vec3 = spec(
+        (0.0, 0.0, 1.0), doc="Touch sites: vertices whose rest normal is near this direction."
+    )
+    region_angle_deg: float = spec(
+        45.0,
+        doc="Touch sites: largest angle of a site's rest normal from region_direction.",
+        unit="deg",
+        gt=0.0,
+        le=180.0,
+    )
+    goal_depth_range_m: tuple[float, float] = spec(
+        (0.003, 0.008),
+        doc="Goal push: how far the tool's ball reaches below the rest surface at its site (its centre"
+        " radius_m - depth above the site along the rest normal), drawn uniformly; the goal is the surface"
+        " settled under it.",
+        unit="m",
+        ge=0.0,
+        le=1.0,
+    )
+    standoff_range_m: tuple[float, float] = spec(
+        (0.01, 0.02),
+        doc="Start: gap between the tool's ball and the rest surface along the site's normal (drawn"
+        " uniformly).",
+        unit="m",
+        ge=0.0,
+        le=10.0,
+    )
+    start_offset_m: float = spec(
+        0.0,
+        doc="Start: largest random offset across the site's normal (0: every tool starts on its goal's"
+        " approach line).",
+        unit="m",
+        ge=0.0,
+        le=10.0,
+    )
+    workspace_margin_m: float = spec(
+        0.05,
+        doc="The tools' tips stay in the rest bounding box grown by this margin; a motion past it stops at"
+        " the boundary (reported as tool_at_limit).",
+        unit="m",
+        gt=0.0,
+        le=100.0,
+    )
+
+
+@dataclass(frozen=True)
 class Scene:
     """A whole scene: what it models (terms) and only that."""
 
@@ -264,10 +446,11 @@ class Scene:
         pattern=NAME_PATTERN,
     )
     description: str = spec("", doc="What the scene models.")
-    kind: Literal["reach", "experiment"] = spec(
+    kind: Literal["reach", "tool_reach", "experiment"] = spec(
         "reach",
-        doc="What the scene is for: reach = an RL task (`CavityReach-v0`); experiment = the press-release"
-        " experiment (`cavity-env press-release`; needs `[press]`), which no env accepts.",
+        doc="What the scene is for: reach = the force-probe RL task (`CavityReach-v0`); tool_reach = the"
+        " tool RL task (`CavityToolReach-v0`; needs `[tools]`); experiment = the press-release experiment"
+        " (`cavity-env press-release`; needs `[press]`), which no env accepts.",
     )
     mesh: MeshSpec = field(default_factory=MeshSpec)
     material: MaterialSpec = field(default_factory=MaterialSpec)
@@ -279,6 +462,9 @@ class Scene:
     reward: RewardSpec = field(default_factory=RewardSpec)
     episode: EpisodeSpec = field(default_factory=EpisodeSpec)
     press: PressSpec | None = None
+    contact: ContactSpec = field(default_factory=ContactSpec)
+    planes: PlanesSpec = field(default_factory=PlanesSpec)
+    tools: ToolSpec | None = None
     source: str = spec(
         "<defaults>", doc="Where the scene was loaded from (set by the loader).", set_by_loader=True
     )
