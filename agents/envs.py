@@ -25,6 +25,15 @@ if TYPE_CHECKING:  # SB3 (and torch) load only where a vector env is built: eval
     from stable_baselines3.common.vec_env import VecEnv
 
 ENV_ID = "CavityReach-v0"
+"""The env of the reach scenes; :func:`env_id` gives any scene's."""
+
+
+def env_id(scenario: str) -> str:
+    """The env id that runs ``scenario``: ``CavityToolReach-v0`` for a tool scene, else ``CavityReach-v0``."""
+    from cavity_env.envs.task import KIND_ENVS
+    from cavity_env.scene import load_scene
+
+    return KIND_ENVS.get(load_scene(scenario).kind, ENV_ID)
 
 
 def native_available() -> bool:
@@ -33,8 +42,8 @@ def native_available() -> bool:
 
 
 def make_env(scenario: str, flatten: bool = False) -> gym.Env[Any, Any]:
-    """One ``CavityReach-v0`` env of ``scenario`` (its TimeLimit included), flattened if asked."""
-    env: gym.Env[Any, Any] = gym.make(ENV_ID, scenario=scenario)
+    """One env of ``scenario`` (:func:`env_id`; its TimeLimit included), flattened if asked."""
+    env: gym.Env[Any, Any] = gym.make(env_id(scenario), scenario=scenario)
     return FlattenObservation(env) if flatten else env
 
 

@@ -1,4 +1,7 @@
-"""Policies with one interface: trained PPO and the references (random, zero force, model-based expert).
+"""Policies with one interface: trained PPO and the references (random, zero, the model-based experts).
+
+``expert`` is :class:`ExpertPolicy` on a reach scene and :class:`agents.tool_expert.ToolExpert` on a
+tool scene.
 
 A policy sees what an agent sees: ``reset(obs, seed)`` at the start of an episode, then
 ``act(obs)`` for every step, with the env's Dict observation. :func:`make_policy` builds one from a
@@ -16,8 +19,9 @@ import gymnasium as gym
 import numpy as np
 
 from agents.expert import Expert, Plan
-from cavity_env.envs.reach import load_task
-from cavity_env.envs.task import Task
+from agents.tool_expert import ToolExpert
+from cavity_env.envs.task import Task, load_task
+from cavity_env.envs.tools import ToolTask
 
 REFERENCE_POLICIES = ("random", "zero", "expert")
 
@@ -192,5 +196,8 @@ def make_policy(spec: str, env: gym.Env[Any, Any]) -> Policy:
     if spec == "expert":
         # Its own copy of the physics, built from the scene alone (the env's state stays hidden).
         scene = env.unwrapped.task.scene  # type: ignore[attr-defined]
-        return ExpertPolicy(load_task(scene))
+        task = load_task(scene)
+        if isinstance(task, ToolTask):
+            return ToolExpert(task)
+        return ExpertPolicy(task)
     raise ValueError(f"policy {spec!r}: expected ppo:PATH or one of {list(REFERENCE_POLICIES)}")

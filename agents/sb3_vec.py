@@ -221,14 +221,21 @@ def make_sb3_vec_env(
     max_episode_steps: int | None = None,
     render_mode: str | None = None,
 ) -> VecEnv:
-    """``num_envs`` natively batched ``CavityReach-v0`` envs as an SB3 ``VecEnv`` (in ``VecMonitor``).
+    """``num_envs`` natively batched envs of ``scenario`` (``CavityReach-v0``, or ``CavityToolReach-v0`` for a
+    tool scene) as an SB3 ``VecEnv`` (in ``VecMonitor``).
 
     ``seed`` seeds env ``b`` with ``seed + b`` at the first ``reset`` (as SB3's ``make_vec_env``
     does); ``overrides`` are dotted scene keys; ``flatten`` gives one Box for ``MlpPolicy``;
     ``monitor`` wraps ``VecMonitor`` (episode returns and lengths in ``info["episode"]``, as
     ``make_vec_env``'s per-env ``Monitor`` gives them).
     """
-    venv = CavityReachVectorEnv(
+    from cavity_env.envs.tool_reach import CavityToolReachVectorEnv
+    from cavity_env.scene import Scene, load_scene
+
+    name = DEFAULT_SCENARIO if scenario is None else scenario
+    scene = name if isinstance(name, Scene) else load_scene(name, overrides)
+    cls = CavityToolReachVectorEnv if scene.kind == "tool_reach" else CavityReachVectorEnv
+    venv = cls(
         num_envs=num_envs,
         scenario=DEFAULT_SCENARIO if scenario is None else scenario,
         max_episode_steps=max_episode_steps,

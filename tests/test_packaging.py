@@ -24,6 +24,7 @@ import pytest
 from setuptools import find_namespace_packages
 
 from agents.config import load_config
+from cavity_env.envs.task import KIND_ENVS
 from cavity_env.scene import list_scenarios, load_scene, scenario_dir, shipped_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,6 +61,8 @@ def test_checkout_reads_the_same_scene_folder_the_wheel_ships() -> None:
 
 
 RL_SCENES = sorted(name for name in list_scenarios() if load_scene(name).press is None)
+ENV_IDS = {name: KIND_ENVS[load_scene(name).kind] for name in RL_SCENES}
+"""The env that runs each RL scene (``CavityReach-v0`` or ``CavityToolReach-v0``)."""
 
 USER_SCRIPT = textwrap.dedent(
     """
@@ -73,8 +76,12 @@ USER_SCRIPT = textwrap.dedent(
 
     assert "site-packages" in str(Path(cavity_env.__file__)), cavity_env.__file__
     out = {"scenes": list_scenarios(), "shipped": str(shipped_dir()), "envs": {}}
-    for name in json.loads(sys.argv[1]):
-        env = gym.make("CavityReach-v0", scenario=name)
+    for name, env_id in json.loads(sys.argv[1]).items():
+        # Tool scenes on the NumPy reference with a short settle: a fresh install compiles its kernels on
+        # first use and the contact variants take minutes (tests/envs covers them); here what matters is
+        # that the scenes and their files ship and run.
+        quick = {"simulation.backend": "numpy", "goal.settle_time_s": 0.05}
+        env = gym.make(env_id, scenario=name, overrides=quick if env_id == "CavityToolReach-v0" else {})
         obs, info = env.reset(seed=0)
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and all(np.isfinite(v).all() for v in obs.values())
@@ -119,7 +126,7 @@ def test_wheel_installs_and_makes_every_rl_scene_outside_the_checkout(tmp_path: 
     (elsewhere / "check.py").write_text(USER_SCRIPT)
     clean_env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CAVITY_ENV_SCENARIOS")}
     result = subprocess.run(
-        [str(python), "check.py", json.dumps(RL_SCENES)],
+        [str(python), "check.py", json.dumps(ENV_IDS)],
         cwd=elsewhere,
         env=clean_env,
         capture_output=True,

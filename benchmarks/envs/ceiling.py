@@ -28,8 +28,9 @@ class CeilingResult:
 
 
 class Ceiling:
-    """The batched simulators of a task at B = n: control steps in the model's dtype, goal settling in
-    ``[goal] settle_dtype``, each timed on its own; one env-step costs its substeps plus
+    """The batched simulators of a task at B = n (random small forces, or the tools pressed to sampled
+    goal configurations): control steps in the model's dtype, goal settling in ``[goal] settle_dtype``,
+    each timed on its own; one env-step costs its substeps plus
     ``settle_steps / max_steps`` settle steps. :attr:`trials` run once per round beside the envs.
     """
 
@@ -42,12 +43,15 @@ class Ceiling:
         self.substeps = task.scene.simulation.substeps
         self.settle_steps = task.settle_steps
         self.max_steps = task.scene.episode.max_steps
-        force = np.random.default_rng(0).normal(0.0, 1e-3, (n, task.model.n_vertices, 3))
-        self.trials = (self._trial(task.simulator, force), self._trial(task.settle_simulator, force))
+        if task.model.n_tools:  # the tools pressed to their goal configurations: contact in every stage
+            rngs = [np.random.default_rng(b) for b in range(n)]
+            control = Control(tool_position=task.sample_episodes(rngs).goal_position)
+        else:
+            control = Control(f_ext=np.random.default_rng(0).normal(0.0, 1e-3, (n, task.model.n_vertices, 3)))
+        self.trials = (self._trial(task.simulator, control), self._trial(task.settle_simulator, control))
 
-    def _trial(self, sim: Simulator, force: np.ndarray) -> Trial:
+    def _trial(self, sim: Simulator, control: Control) -> Trial:
         state: State = sim.model.state(self.n)
-        control = Control(f_ext=force)
 
         def run() -> None:
             for _ in range(self.CALLS):

@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from benchmarks.common import (
     RESULTS,
@@ -56,6 +56,10 @@ def _parser() -> argparse.ArgumentParser:
         help="only the single-env study (sphere and stomach): envs_single.md and envs_single.csv",
     )
     p.add_argument("--scenarios", nargs="+", default=None, help="scene names (default: sphere stomach)")
+    p.add_argument("--sizes", nargs="+", type=int, default=None, help="batch sizes B (default: 1 16 64 256)")
+    p.add_argument(
+        "--name", default=None, help="stem of the results files (default: envs, or envs_single with --single)"
+    )
     return p
 
 
@@ -85,6 +89,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     plan_ = QUICK if args.quick else FULL
+    if args.sizes:
+        if min(args.sizes) < 1:
+            print(
+                f"python -m benchmarks.envs: error: --sizes {args.sizes}: each must be >= 1", file=sys.stderr
+            )
+            return 2
+        plan_ = replace(plan_, sizes=tuple(args.sizes), wide_from=max(args.sizes))
     scenarios = args.scenarios or (single.SCENARIOS if args.single else plan_.scenarios)
     load_start = load_average()
     started = time.perf_counter()
@@ -121,6 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         method,
     ]
+    stem = args.name or stem
     text = "\n".join([f"# {title}", "", *header, "", *body, ""])
     print(text)
     write_text(out / f"{stem}.md", text)

@@ -11,8 +11,13 @@ import numpy as np
 
 import cavity_env  # noqa: F401  (registers the ids)
 from cavity_env.envs import load_task
+from cavity_env.envs.task import KIND_ENVS
+from cavity_env.scene import load_scene
 
-ENV_ID = "CavityReach-v0"
+
+def env_id(scenario: str) -> str:
+    """The env that runs ``scenario``: ``CavityReach-v0``, or ``CavityToolReach-v0`` for a tool scene."""
+    return KIND_ENVS[load_scene(scenario).kind]
 
 
 @dataclass(frozen=True)
@@ -73,7 +78,7 @@ class EnvFactory:
         self.scenario = scenario
 
     def __call__(self) -> gym.Env[Any, Any]:
-        return gym.make(ENV_ID, scenario=self.scenario)
+        return gym.make(env_id(self.scenario), scenario=self.scenario)
 
 
 def single(scenario: str, n: int) -> Runner:
@@ -114,7 +119,7 @@ def subproc(scenario: str, n: int) -> Runner:
 def native(scenario: str, n: int, **overrides: Any) -> Runner:
     """The native vector env of ``n`` envs (scene ``overrides`` as ``gym.make_vec`` keywords)."""
     vec = gym.make_vec(
-        ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=scenario, **overrides
+        env_id(scenario), num_envs=n, vectorization_mode="vector_entry_point", scenario=scenario, **overrides
     )
     return Runner(lambda: vec.reset(seed=0), vec.step, vec.close)
 

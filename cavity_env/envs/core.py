@@ -13,8 +13,9 @@ The guard's verdict and the reported shape error and volume ratio come from one 
 the new state (:meth:`cavity_env.physics.Simulator.inspect`), not from separate NumPy gathers.
 
 Divergence is an outcome: a step whose new state the guard flags (or whose observation would be
-non-finite or out of bounds) is not committed. That env keeps its last finite state and
-observation, reports ``unstable``, and is terminated with a bounded penalty.
+non-finite or out of bounds, or that the task refuses as beyond its model: a tool sunk past half its
+radius, :meth:`~cavity_env.envs.task.GoalTask.refused`) is not committed. That env keeps its last
+finite state and observation, reports ``unstable``, and is terminated with a bounded penalty.
 """
 
 from __future__ import annotations
@@ -247,7 +248,7 @@ def step_batch(
         new, gave_up = advance_isolated(task, batch.physics, step.control)
         obs = task.observe_step(new, batch, step)
         inspection = task.simulator.inspect(new)
-        bad = inspection.unstable | ~T.in_bounds(obs) | gave_up
+        bad = inspection.unstable | ~T.in_bounds(obs) | gave_up | task.refused(step)
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
     _commit(task, batch, ~bad, new, inspection, step.values, obs32)
     batch.unstable |= bad

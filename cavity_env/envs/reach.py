@@ -110,10 +110,12 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
     }
     task_kind = "reach"
     """The scene kind this env runs (another kind is refused, naming its env)."""
+    default_scenario = DEFAULT_SCENARIO
+    """The scene of ``scenario=None``."""
 
     def __init__(
         self,
-        scenario: str | os.PathLike[str] | Scene = DEFAULT_SCENARIO,
+        scenario: str | os.PathLike[str] | Scene | None = None,
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 320,
@@ -128,6 +130,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
                 " use render_mode='rgb_array' on a headless machine"
             )
         overrides = T.split_overrides(type(self).__name__, overrides, dotted)
+        scenario = self.default_scenario if scenario is None else scenario
         self.task = load_task(scenario, overrides, kind=self.task_kind)
         self._tasks = {1.0: self.task}
         self.render_mode = render_mode

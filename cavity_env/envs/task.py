@@ -309,6 +309,10 @@ class GoalTask:
         """One step's reward terms, success, hold and termination (``batch`` holds the committed goals)."""
         raise NotImplementedError
 
+    def refused(self, step: StepValues) -> BoolArray | bool:
+        """Envs whose step went beyond what the model can answer (refused like a divergence); none here."""
+        return False
+
     # -- goals, success, reward ---------------------------------------------------------------------
     def achieved_goal(self, x: FloatArray) -> FloatArray:
         """Scaled marker displacements from rest, (B, 3 M), float64, from positions (B, N, 3) in m."""

@@ -9,18 +9,14 @@ they accept and in their defaults.
 
 from __future__ import annotations
 
-import os
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import TimeLimit
 
 from cavity_env.envs.reach import CavityReachEnv, ObsDict
 from cavity_env.envs.vector import CavityReachVectorEnv
-from cavity_env.scene import Scene
 
 DEFAULT_TOOL_SCENARIO = "sphere_tool"
 """The default tool scene: the small sphere touched by one velocity-controlled sphere tool."""
@@ -88,17 +84,7 @@ class CavityToolReachEnv(CavityReachEnv):
     """
 
     task_kind = "tool_reach"
-
-    def __init__(
-        self,
-        scenario: str | os.PathLike[str] | Scene = DEFAULT_TOOL_SCENARIO,
-        render_mode: str | None = None,
-        render_width: int = 320,
-        render_height: int = 320,
-        overrides: Mapping[str, Any] | None = None,
-        **dotted: Any,
-    ) -> None:
-        super().__init__(scenario, render_mode, render_width, render_height, overrides, **dotted)
+    default_scenario = DEFAULT_TOOL_SCENARIO
 
 
 class CavityToolReachVectorEnv(CavityReachVectorEnv):
@@ -110,32 +96,7 @@ class CavityToolReachVectorEnv(CavityReachVectorEnv):
     """
 
     task_kind = "tool_reach"
-
-    def __init__(
-        self,
-        num_envs: int = 1,
-        scenario: str | os.PathLike[str] | Scene = DEFAULT_TOOL_SCENARIO,
-        max_episode_steps: int | None = None,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        render_mode: str | None = None,
-        render_width: int = 320,
-        render_height: int = 320,
-        render_envs: str | Sequence[int] = "all",
-        overrides: Mapping[str, Any] | None = None,
-        **dotted: Any,
-    ) -> None:
-        super().__init__(
-            num_envs,
-            scenario,
-            max_episode_steps,
-            autoreset_mode,
-            render_mode,
-            render_width,
-            render_height,
-            render_envs,
-            overrides,
-            **dotted,
-        )
+    default_scenario = DEFAULT_TOOL_SCENARIO
 
 
 def make_tool_reach_env(**kwargs: Any) -> gym.Env[ObsDict, np.ndarray]:

@@ -32,6 +32,10 @@ scales them), the tools' tip positions relative to the rest centroid over the bo
 (3 T), their velocities in length-scale units per control period (3 T) and the sensed contact force
 on each tool over ``safe_force_n`` (3 T): 6 M + 9 T.
 
+A step in which a tool sinks past half its radius into the surface (a kinematic tool driven on against
+more than the contact law can hold) is refused like a divergence: not committed, the episode ends with
+``info["unstable"]`` and ``info["tool_overload"]`` set, before the tool could cross the membrane.
+
 Reward: ``goal_distance``, ``effort`` (``-effort_weight * mean_t |a_t|^2 / 3``), ``unsafe_force``
 (``-unsafe_force_weight * sum_t min(max(0, |f_t| - safe) / safe, 10)``: the contact force above the
 safe limit, tissue damage), ``success`` and ``unstable``, summed in that order.
@@ -53,13 +57,19 @@ from cavity_env.envs import task as T
 from cavity_env.envs.core import Batch, shared_fields
 from cavity_env.physics import Control
 from cavity_env.physics.model import State
-from cavity_env.physics.stable_step import max_tool_speed
+from cavity_env.physics.stable_step import TUNNEL_PENETRATION_FRACTION, max_tool_speed
 from cavity_env.scene import BuiltScene
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.spec import ToolSpec
 
 TOOL_REWARD_TERMS = ("goal_distance", "effort", "unsafe_force", "success", "unstable")
 """Names of the tool task's reward terms, in the order they are summed."""
+
+OVERLOAD_FRACTION = TUNNEL_PENETRATION_FRACTION
+"""A tool that sinks more than this fraction of its radius into the surface has overpowered the penalty
+contact (a kinematic tool pushed on against a membrane stiffer than the law): the step is refused as
+beyond the model, like a divergence (``info["tool_overload"]``), before the tool's centre can cross
+the surface. The scene's ``safe_force_n`` must lie below the law's force at this depth (checked)."""
 
 UNSAFE_CAP = 10.0
 """Largest unsafe-force term per tool, in units of ``safe_force_n`` above it: keeps every reward
@@ -134,6 +144,7 @@ class ToolTask(T.GoalTask):
         "unsafe_force",
         "unsafe_excess",
         "tool_at_limit",
+        "tool_overload",
     )
 
     @classmethod
@@ -163,6 +174,16 @@ class ToolTask(T.GoalTask):
                 ("tools.workspace_margin_m", "tools.standoff_range_m", "tools.start_offset_m"),
             )
         _check_settle_speed(built, spec, constants["settle_steps"])
+        law = scene.contact
+        capacity = law.stiffness * (OVERLOAD_FRACTION * spec.radius_m) ** law.exponent
+        if spec.safe_force_n >= capacity:
+            raise SceneError(
+                f"{scene.source}: [tools] safe_force_n = {spec.safe_force_n:g}: the contact law pushes back"
+                f" {capacity:.3g} N when a tool has sunk {OVERLOAD_FRACTION:g} of its radius, where a step is"
+                f" refused as beyond the model; allowed: safe_force_n < {capacity:.3g}, or stiffen [contact]"
+                " stiffness",
+                ("tools.safe_force_n", "contact.stiffness", "tools.radius_m"),
+            )
         margin = spec.workspace_margin_m
         workspace = np.stack([rest.min(axis=0) - margin, rest.max(axis=0) + margin])
         return cls(
@@ -319,8 +340,13 @@ class ToolTask(T.GoalTask):
 
     def observe_step(self, new: State, batch: Any, step: T.StepValues) -> FloatArray:
         """:meth:`observe` of the new state, the tools where the step left them, and their sensors."""
-        sensed = self.simulator.sense(new, step.control).tool_force.astype(np.float64)
+        contact = self.simulator.sense(new, step.control)
+        sensed = contact.tool_force.astype(np.float64)
         step.values["tool_force"] = sensed
+        with np.errstate(invalid="ignore"):  # a diverged state's penetration may be NaN: the guard flags it
+            step.report["tool_overload"] = (
+                contact.penetration.max(axis=1) > OVERLOAD_FRACTION * self.tools.radius_m
+            )
         v = step.values
         return self.observe(new.x, new.v, v["tool_position"], v["tool_velocity"], sensed)
 
@@ -329,6 +355,11 @@ class ToolTask(T.GoalTask):
         m3, t3 = 3 * self.n_markers, 3 * self.n_tools
         names = ("marker_displacement", "marker_velocity", "tool_position", "tool_velocity", "tool_force")
         return list(zip(names, (m3, m3, t3, t3, t3), strict=True))
+
+    def refused(self, step: T.StepValues) -> BoolArray:
+        """Steps beyond the model: a tool sank past :data:`OVERLOAD_FRACTION` of its radius."""
+        overload: BoolArray = step.report["tool_overload"]
+        return overload
 
     def observe(
         self, x: FloatArray, v: FloatArray, position: FloatArray, velocity: FloatArray, force: FloatArray
@@ -384,6 +415,7 @@ class ToolTask(T.GoalTask):
                 "unsafe_force": unsafe,
                 "unsafe_excess": excess,
                 "tool_at_limit": at_limit,
+                "tool_overload": step.report["tool_overload"],
             },
         )
 

@@ -169,11 +169,13 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
     }
     task_kind = "reach"
     """The scene kind this env runs (another kind is refused, naming its env)."""
+    default_scenario = DEFAULT_SCENARIO
+    """The scene of ``scenario=None``."""
 
     def __init__(
         self,
         num_envs: int = 1,
-        scenario: str | os.PathLike[str] | Scene = DEFAULT_SCENARIO,
+        scenario: str | os.PathLike[str] | Scene | None = None,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
@@ -202,6 +204,7 @@ class CavityReachVectorEnv(VectorEnv[VectorObs, np.ndarray, np.ndarray]):
             allowed = [m.value for m in AutoresetMode]
             raise ValueError(f"autoreset_mode: {autoreset_mode!r} is not one of {allowed}") from None
         overrides = T.split_overrides(type(self).__name__, overrides, dotted)
+        scenario = self.default_scenario if scenario is None else scenario
         self.task = load_task(scenario, overrides, kind=self.task_kind)
         self._tasks = {1.0: self.task}
         self.num_envs = int(num_envs)

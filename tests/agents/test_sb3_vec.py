@@ -139,3 +139,25 @@ def test_render_tiles_every_env() -> None:
     tiled = env.render()
     assert tiled is not None and tiled.shape == (640, 320, 3)  # tile_images: 2 frames in a column
     assert np.array_equal(env.env_method("render", indices=[1])[0], frames[1])
+
+
+def test_adapter_runs_the_tool_task_as_dummy_vec_env_does() -> None:
+    """A tool scene through make_sb3_vec_env is CavityToolReach-v0's native env, equal to DummyVecEnv of
+    single tool envs (obs, rewards, dones, infos) across a time-limit end, unsafe-force terms included."""
+    from cavity_env.envs.tool_reach import CavityToolReachVectorEnv
+
+    n, overrides = 2, {"episode.max_steps": 6, "tools.safe_force_n": 0.01}
+    ours = make_sb3_vec_env("sphere_tool", num_envs=n, seed=4, overrides=overrides, monitor=False)
+    assert isinstance(ours, CavityReachSB3VecEnv) and isinstance(ours.vector_env, CavityToolReachVectorEnv)
+    dummy = DummyVecEnv([lambda: gym.make("CavityToolReach-v0", overrides=overrides) for _ in range(n)])
+    dummy.seed(4)
+    assert _same(dict(ours.reset()), dict(dummy.reset()))
+    actions = np.tile(np.array([0.0, 0.0, -1.0], np.float32), (8, n, 1))
+    ended = 0
+    for a in actions:
+        obs, rewards, dones, infos = ours.step(a)
+        d_obs, d_rewards, d_dones, d_infos = dummy.step(a)
+        assert _same(dict(obs), dict(d_obs)) and _same(rewards, d_rewards) and _same(dones, d_dones)
+        assert all(_same(i, d) for i, d in zip(infos, d_infos, strict=True))
+        ended += int(dones.sum())
+    assert ended == n

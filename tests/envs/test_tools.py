@@ -188,11 +188,13 @@ def winding_number(x: np.ndarray, faces: np.ndarray, point: np.ndarray) -> float
 
 
 @pytest.mark.parametrize("scenario", SCENES)
-def test_a_tool_at_full_speed_never_tunnels_through_the_surface(scenario: str) -> None:
+def test_a_tool_at_full_speed_never_crosses_the_surface(scenario: str) -> None:
     """Worst case at the shipped step: each tool driven at its top speed (all three components full,
     sqrt(3) x max_speed) into the site whose inward normal is closest to that diagonal, for a whole
-    episode: the ball's centre never crosses the deformed membrane (the surface's winding number
-    about it stays 0; pushing the surface aside or sliding off is allowed), while it presses in."""
+    episode. No committed state has a tool's centre inside the deformed membrane (its winding number
+    stays 0; pushing the surface aside or sliding off is allowed) or a tool sunk past half its radius;
+    the push goes on until the law is overpowered, and that step is refused (tool_overload, unstable,
+    terminated) rather than let the tool through."""
     env = CavityToolReachEnv(scenario)
     task = env.task
     diagonal = np.sign(-task.frame[0] + 1e-9 * np.array([1.0, 2.0, 3.0]))  # into the organ, all full
@@ -205,16 +207,21 @@ def test_a_tool_at_full_speed_never_tunnels_through_the_surface(scenario: str) -
     else:  # full push command along -axis, full speed across it, in the diagonal's sense
         across = np.sign(task.frame[1:] @ diagonal + 1e-12)
         action = np.tile([1.0, *across], task.n_tools)
-    deepest = 0.0
+    radius = task.tools.radius_m
+    deepest, info = 0.0, {}
     for _ in range(task.scene.episode.max_steps):
-        env.step(action.astype(np.float32))
+        _, _, terminated, _, info = env.step(action.astype(np.float32))
         control = cavity_env.physics.Control(tool_position=env.batch.tool_position)
         depth = task.simulator.sense(env.batch.physics, control, substeps=1).penetration[0]
         deepest = max(deepest, float(depth.max()))
+        assert (depth <= 0.5 * radius).all()
         x = env.batch.physics.x[0].astype(np.float64)
         for tip in env.batch.tool_position[0]:
             assert abs(winding_number(x, faces, tip)) < 0.5
-    assert 0.05 * task.tools.radius_m < deepest < task.tools.radius_m
+        if terminated:
+            assert info["tool_overload"] and info["unstable"]
+            break
+    assert deepest > 0.05 * radius
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
@@ -275,3 +282,22 @@ def test_tool_scene_errors_name_the_key_and_the_allowed_range(
     """Refused at load (or when the env is made), before anything runs, with the key and what is allowed."""
     with pytest.raises(SceneError, match=message):
         CavityToolReachEnv("sphere_tool", overrides=overrides)
+
+
+def test_render_draws_the_tools_and_their_force() -> None:
+    """An rgb frame shows the tool (its colour, orange once unsafe) and the red force arrow when pressing."""
+    from cavity_env.envs import render
+
+    env = CavityToolReachEnv("sphere_tool", render_mode="rgb_array", overrides={"tools.safe_force_n": 0.01})
+    env.reset(seed=0)
+
+    def share(frame: np.ndarray, rgb: np.ndarray) -> float:
+        return float(np.mean(np.all(np.abs(frame.astype(float) / 255.0 - rgb) < 0.02, axis=2)))
+
+    frame = env.render()
+    assert frame is not None and share(frame, render.TOOL) > 0 and share(frame, render.TOOL_UNSAFE) == 0
+    for _ in range(40):
+        _, _, _, _, info = env.step(drive_to_goal(env.task, env.batch)[0].astype(np.float32))
+    assert info["unsafe_force"]
+    frame = env.render()
+    assert frame is not None and share(frame, render.TOOL_UNSAFE) > 0 and share(frame, render.ARROW) > 0
