@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.forces import enclosed_volume
+from cavity_env.physics.forces import anchor_positions, enclosed_volume
 from cavity_env.physics.model import Model
 
 __all__ = [
@@ -36,12 +36,20 @@ def spring_energy(model: Model, x: FloatArray) -> FloatArray:
     """Elastic energy of the surface springs, ``ks (|dx| - r)^2 / 2`` summed over edges, (B,), J."""
     dx = x[:, model.edges[:, 0]] - x[:, model.edges[:, 1]]
     stretch = np.linalg.norm(dx, axis=2) - model.rest_length
+    if model.edge_scale is not None:
+        return 0.5 * np.einsum("e,be,be->b", model.edge_ks, stretch, stretch)
     return 0.5 * model.ks * np.einsum("be,be->b", stretch, stretch)
 
 
 def shape_spring_energy(model: Model, x: FloatArray) -> FloatArray:
-    """Elastic energy of the shape-preserving springs, ``k's |x - x0|^2 / 2`` summed, (B,), J."""
-    dx = x - model.rest_positions
+    """Elastic energy of the shape-preserving springs, ``k's |x - g|^2 / 2`` summed, (B,), J.
+
+    ``g``: the virtual nodes (:func:`cavity_env.physics.forces.anchor_positions`): the rest positions,
+    or the shape-matched ones, whose energy this is too (zero under any rigid motion; see there).
+    """
+    dx = x - (model.rest_positions if model.anchor == "world" else anchor_positions(model, x))
+    if model.vertex_scale is not None:
+        return 0.5 * np.einsum("n,bnk,bnk->b", model.vertex_ks_shape, dx, dx)
     return 0.5 * model.ks_shape * np.einsum("bnk,bnk->b", dx, dx)
 
 

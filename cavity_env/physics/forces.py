@@ -6,6 +6,10 @@ Every term is a pure function ``term(model, x, v) -> (B, N, 3)`` of positions an
 tools (:func:`contact_force`; only where the model has them), plus the external per-node forces;
 :func:`acceleration` divides by the lumped masses and holds pinned vertices still.
 
+Constants: each term reads the model's per-item constants (``model.edge_ks``, ``model.vertex_gamma``,
+...), which are the paper's scalars themselves unless the model has per-edge or per-vertex factors,
+so a model without them computes exactly what it computed before they existed.
+
 The fast kernel in :mod:`cavity_env.physics.kernels` must agree with these functions to round-off.
 """
 
@@ -45,37 +49,89 @@ def _safe_unit(dx: FloatArray, length: FloatArray) -> FloatArray:
 
 
 def surface_spring_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
-    """Damped edge springs, eq. 2: ``g1 = -[ks (|dx| - r) + kd (dv . dx/|dx|)] dx/|dx|``, ``g2 = -g1``."""
+    """Damped edge springs, eq. 2: ``g1 = -[ks (|dx| - r) + kd (dv . dx/|dx|)] dx/|dx|``, ``g2 = -g1``.
+
+    ``ks``, ``kd`` per edge where the model has factors on them (``model.edge_ks``, ``edge_kd``)."""
     i, j = model.edges[:, 0], model.edges[:, 1]
     dx = x[:, i] - x[:, j]
     dv = v[:, i] - v[:, j]
     # The arithmetic of the rest lengths (mesh topology) and spring_energy: rest is an exact equilibrium.
     length = np.linalg.norm(dx, axis=2)
     u = _safe_unit(dx, length)
-    magnitude = model.ks * (length - model.rest_length) + model.kd * np.einsum("bek,bek->be", dv, u)
+    magnitude = model.edge_ks * (length - model.rest_length) + model.edge_kd * np.einsum("bek,bek->be", dv, u)
     return _scatter(model.edge_incidence, -magnitude[..., None] * u)
+
+
+def best_rotation(a: FloatArray) -> FloatArray:
+    """The rotation R (det +1) that maximises ``trace(R^T a)`` for each (3, 3) ``a`` of (B, 3, 3).
+
+    The orthogonal polar factor of ``a`` by SVD, with the sign of its last singular direction flipped
+    where that factor is a reflection (Kabsch): the best proper rotation even for an inverted shape.
+    """
+    u, _, vt = np.linalg.svd(a)
+    d = np.sign(np.linalg.det(u @ vt))
+    u = u.copy()
+    u[:, :, 2] *= d[:, None]
+    out: FloatArray = u @ vt
+    return out
+
+
+def anchor_positions(model: Model, x: FloatArray) -> FloatArray:
+    """The virtual nodes of eq. 3 for positions ``x`` (B, N, 3): (B, N, 3), m, in ``x``'s dtype.
+
+    ``model.anchor == "world"``: the rest positions (the paper). ``"shape_matched"`` (Mueller,
+    Heidelberger, Teschner & Gross 2005): ``g_i = R p_i + c`` with ``p_i = x0_i - c0`` the rest
+    offsets, ``c`` the current weighted centroid and R the rotation of the best rigid fit of the rest
+    shape to the current one, from the polar decomposition of ``A = sum w_i (x_i - c) p_i^T``
+    (:func:`best_rotation`); weights ``w_i`` = ``model.anchor_weights``, proportional to each vertex's
+    shape-spring stiffness. Computed in float64.
+
+    Energy, with moving anchors. The fit minimises ``E(x) = sum k_i |x_i - R p_i - c|^2 / 2`` over
+    rotations and translations when ``w_i`` is proportional to ``k_i``, as here; so by the envelope
+    theorem the derivative of R and c drops out, ``dE/dx_i = k_i (x_i - g_i)``, and the elastic force
+    ``-k_i (x_i - g_i)`` is exactly ``-grad E``: the shape-matched springs are conservative, with the
+    energy :func:`cavity_env.physics.diagnostics.shape_spring_energy` reports, which is zero for every
+    rigid motion of the rest shape (tests/physics/test_anchor.py checks the gradient by finite
+    differences and energy conservation in an undamped run). They also sum to zero (``sum w p = 0``)
+    with zero torque about c (``A R^T`` is symmetric), so unlike the world anchors they are internal
+    forces. The eq. 3 damping term is not: it acts on the absolute velocity along ``x_i - g_i``, like
+    the node damping of eq. 1, and brakes an organ that moves while deformed.
+    """
+    if model.anchor == "world":
+        return np.broadcast_to(model.rest_positions, x.shape)
+    w = model.anchor_weights
+    x64 = x.astype(np.float64, copy=False)
+    c = np.einsum("n,bnk->bk", w, x64) / w.sum()
+    p = model.rest_offsets
+    a = np.einsum("n,bnk,nl->bkl", w, x64 - c[:, None], p)
+    r = best_rotation(a)
+    goal: FloatArray = (np.einsum("bkl,nl->bnk", r, p) + c[:, None]).astype(x.dtype, copy=False)
+    return goal
 
 
 def shape_spring_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
     """Shape-preserving springs, eq. 3: ``g = -[k's |dx| + k'd (v . dx/|dx|)] dx/|dx|``.
 
-    ``dx = x - x_virtual`` with the virtual node fixed at the rest position (rest length 0), so the
-    elastic part is ``-k's dx``. See :data:`SHAPE_DAMPING_EPS` for the limit ``dx -> 0``.
+    ``dx = x - x_virtual`` with the virtual node at :func:`anchor_positions` (the rest position, or
+    the shape-matched one; rest length 0), so the elastic part is ``-k's dx``. ``k's``, ``k'd`` per
+    vertex where the model has factors on them. See :data:`SHAPE_DAMPING_EPS` for the limit ``dx -> 0``.
     """
-    dx = x - model.rest_positions
-    force = -model.ks_shape * dx
+    dx = x - (model.rest_positions if model.anchor == "world" else anchor_positions(model, x))
+    ks = model.vertex_ks_shape
+    force = -(ks if isinstance(ks, float) else ks[:, None]) * dx
     if model.kd_shape > 0.0:
         length = np.sqrt(np.einsum("bnk,bnk->bn", dx, dx))
         defined = length > SHAPE_DAMPING_EPS * model.bounding_radius
         with np.errstate(invalid="ignore", divide="ignore"):
             u = np.where(defined[..., None], dx / length[..., None], 0.0)
-        force = force - model.kd_shape * np.einsum("bnk,bnk->bn", v, u)[..., None] * u
+        force = force - (model.vertex_kd_shape * np.einsum("bnk,bnk->bn", v, u))[..., None] * u
     return force
 
 
 def node_damping_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
-    """Node damping of eq. 1: ``-gamma v``."""
-    return -model.gamma * v
+    """Node damping of eq. 1: ``-gamma v`` (gamma per vertex where the model has factors on it)."""
+    gamma = model.vertex_gamma
+    return -(gamma if isinstance(gamma, float) else gamma[:, None]) * v
 
 
 def gravity_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:

@@ -1,8 +1,10 @@
 """The frozen physical model of a cavity and its mutable batched state.
 
 A :class:`Model` holds everything that does not change during a simulation: topology, rest lengths,
-lumped masses, pinned vertices, the material constants of the paper (eq. 1-3), which force terms are
-on, the virtual-node anchors of the shape-preserving springs (the rest positions) and the static
+lumped masses, pinned vertices, the material constants of the paper (eq. 1-3) with optional per-edge
+and per-vertex factors on them (a mesh-independent or heterogeneous material), which force terms are
+on, the virtual-node anchors of the shape-preserving springs (the rest positions, fixed in the world
+or following the best-fit rigid motion of the current shape: :data:`ANCHORS`) and the static
 contact geometry (the kinematic tools' shapes and the planes; their motion is per-step
 :class:`~cavity_env.physics.simulator.Control`). A
 :class:`State` holds node positions and velocities for a batch of ``B`` environments that share one
@@ -24,6 +26,12 @@ from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.contact import ContactTopology, Planes, Tools, contact_topology
 
 _DTYPES: dict[str, type[np.floating[Any]]] = {"float64": np.float64, "float32": np.float32}
+
+ANCHORS = ("world", "shape_matched")
+"""Where the virtual nodes of eq. 3 sit: "world" (the paper: fixed at the rest positions) or
+"shape_matched" (Mueller et al. 2005: the rest shape moved by the best-fit rigid motion of the current
+shape, so a rigid motion of the whole organ costs nothing; see
+:func:`cavity_env.physics.forces.anchor_positions`)."""
 
 
 class TopologyLike(Protocol):
@@ -141,6 +149,14 @@ class Model:
     is not part of the model: :class:`~cavity_env.physics.simulator.Control` moves them each advance."""
     planes: Planes | None = None
     """Static half-space colliders in contact with every vertex (e.g. a table, the support), or None."""
+    edge_scale: FloatArray | None = None
+    """Per-edge factors on ``ks`` and ``kd`` (columns), (E, 2), >= 0; None = 1 everywhere (the paper's
+    one constant per edge, and exactly its arithmetic)."""
+    vertex_scale: FloatArray | None = None
+    """Per-vertex factors on ``ks_shape``, ``kd_shape`` and ``gamma`` (columns), (N, 3), >= 0; None = 1
+    everywhere. Column 0 also weighs the vertices in the shape-matching fit."""
+    anchor: str = "world"
+    """Virtual nodes of eq. 3: one of :data:`ANCHORS`."""
 
     def __post_init__(self) -> None:
         if self.dtype not in _DTYPES:
@@ -155,6 +171,10 @@ class Model:
             "pinned": (self.pinned, (n,)),
             "rest_length": (self.rest_length, (np.asarray(self.edges).shape[0],)),
         }
+        if self.edge_scale is not None:
+            checks["edge_scale"] = (self.edge_scale, (np.asarray(self.edges).shape[0], 2))
+        if self.vertex_scale is not None:
+            checks["vertex_scale"] = (self.vertex_scale, (n, 3))
         for name, (arr, shape) in checks.items():
             if np.asarray(arr).shape != shape:
                 raise ValueError(f"Model.{name}: shape {np.asarray(arr).shape}, expected {shape}")
@@ -164,6 +184,18 @@ class Model:
                 raise ValueError(f"Model.{name}: {value!r} must be finite and >= 0")
         if not (math.isfinite(self.target_volume_ratio) and self.target_volume_ratio > 0.0):
             raise ValueError(f"Model.target_volume_ratio: {self.target_volume_ratio!r} must be > 0")
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"Model.anchor: {self.anchor!r} is not one of {list(ANCHORS)}")
+        for name in ("edge_scale", "vertex_scale"):
+            scale = getattr(self, name)
+            if scale is None:
+                continue
+            scale = np.asarray(scale, dtype=np.float64)
+            if not (np.all(np.isfinite(scale)) and np.all(scale >= 0.0)):
+                raise ValueError(f"Model.{name}: every factor must be finite and >= 0")
+            object.__setattr__(self, name, _frozen(scale, np.float64))
+        if self.vertex_scale is not None and not np.sum(self.vertex_scale[:, 0]) > 0.0:
+            raise ValueError("Model.vertex_scale: the ks_shape factors (column 0) must not all be 0")
         mass = np.asarray(self.mass, dtype=np.float64)
         if not (np.all(np.isfinite(mass)) and np.all(mass > 0.0)):
             raise ValueError("Model.mass: every vertex mass must be finite and > 0")
@@ -230,6 +262,69 @@ class Model:
     def float_dtype(self) -> type[np.floating[Any]]:
         """The numpy float type of every state array."""
         return _DTYPES[self.dtype]
+
+    def _per_item(self, value: float, scale: FloatArray | None, column: int) -> float | FloatArray:
+        if scale is None:
+            return value
+        out = (value * scale[:, column]).astype(self.float_dtype)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def edge_ks(self) -> float | FloatArray:
+        """Surface spring stiffness of each edge, N/m: ``ks`` itself (a float) without ``edge_scale``,
+        else (E,) in the model dtype. Broadcasts against per-edge arrays either way."""
+        return self._per_item(self.ks, self.edge_scale, 0)
+
+    @cached_property
+    def edge_kd(self) -> float | FloatArray:
+        """Surface spring damping of each edge, N s/m (as :attr:`edge_ks`)."""
+        return self._per_item(self.kd, self.edge_scale, 1)
+
+    @cached_property
+    def vertex_ks_shape(self) -> float | FloatArray:
+        """Shape-spring stiffness k's of each vertex, N/m: ``ks_shape`` without ``vertex_scale``, else
+        (N,) in the model dtype."""
+        return self._per_item(self.ks_shape, self.vertex_scale, 0)
+
+    @cached_property
+    def vertex_kd_shape(self) -> float | FloatArray:
+        """Shape-spring damping k'd of each vertex, N s/m (as :attr:`vertex_ks_shape`)."""
+        return self._per_item(self.kd_shape, self.vertex_scale, 1)
+
+    @cached_property
+    def vertex_gamma(self) -> float | FloatArray:
+        """Node damping gamma of each vertex, N s/m (as :attr:`vertex_ks_shape`)."""
+        return self._per_item(self.gamma, self.vertex_scale, 2)
+
+    @property
+    def per_item(self) -> bool:
+        """True when some constant varies over edges or vertices (``edge_scale`` or ``vertex_scale``)."""
+        return self.edge_scale is not None or self.vertex_scale is not None
+
+    @cached_property
+    def anchor_weights(self) -> FloatArray:
+        """Weights w_i of the shape-matching fit, (N,), float64: the ks_shape factors (1 without
+        ``vertex_scale``), so the fit weighs each vertex as its shape spring does (what makes the
+        shape-matched force conservative; :func:`cavity_env.physics.forces.anchor_positions`)."""
+        w = np.ones(self.n_vertices) if self.vertex_scale is None else self.vertex_scale[:, 0].copy()
+        w.setflags(write=False)
+        return w
+
+    @cached_property
+    def rest_centroid(self) -> FloatArray:
+        """Weighted centroid c0 of the rest shape (weights :attr:`anchor_weights`), (3,), float64, m."""
+        w = self.anchor_weights
+        c = (w @ self.rest_positions.astype(np.float64)) / w.sum()
+        c.setflags(write=False)
+        return c
+
+    @cached_property
+    def rest_offsets(self) -> FloatArray:
+        """Rest positions about :attr:`rest_centroid`, ``x0 - c0``, (N, 3), float64, m."""
+        p = self.rest_positions.astype(np.float64) - self.rest_centroid
+        p.setflags(write=False)
+        return p
 
     @cached_property
     def inv_mass(self) -> FloatArray:

@@ -105,17 +105,45 @@ class Prepared:
         target = model.target_volume if terms.volume else 1.0
         eps_length = SHAPE_DAMPING_EPS * model.bounding_radius
         self.par = np.array([*consts, target, eps_length, 1.0 / 6.0, 1.0, 0.0], dtype=dt)
+        # The vertex pass of _core.add_internal takes eq. 3 (and eq. 1 with per-vertex gamma) where the
+        # constants vary per vertex or the anchors move; the paper's model keeps its flat-loop terms.
+        shape_pass = terms.shape_springs and (model.vertex_scale is not None or model.anchor != "world")
+        gamma_pass = terms.node_damping and model.vertex_scale is not None
+        shape_damping = terms.shape_springs and model.kd_shape > 0.0
         switches = [
             terms.surface_springs,
-            terms.shape_springs,
-            terms.shape_springs and model.kd_shape > 0.0,
-            terms.node_damping,
+            terms.shape_springs and not shape_pass,
+            shape_damping and not shape_pass,
+            terms.node_damping and not gamma_pass,
             terms.volume,
         ]
-        # The last switch says whether a constant force (external or gravity) is added.
+        vertex_pass = [
+            shape_pass,
+            gamma_pass,
+            shape_pass and model.anchor != "world",
+            shape_damping and shape_pass,
+        ]
+        # Switch 5 says whether a constant force (external or gravity) is added.
         self.flags = {
-            has_f: np.array([*switches, has_f or terms.gravity], dtype=np.bool_) for has_f in (False, True)
+            has_f: np.array([*switches, has_f or terms.gravity, *vertex_pass], dtype=np.bool_)
+            for has_f in (False, True)
         }
+        n, e = model.n_vertices, model.n_edges
+        # Per-item constants in the model dtype: the scalars themselves, rounded as par rounds them,
+        # where the model has no factors (so the edge loop's arithmetic is the paper model's, bit for bit).
+        edge_k = np.empty((e, 2), dtype=dt)
+        edge_k[:, 0] = model.edge_ks
+        edge_k[:, 1] = model.edge_kd
+        vert_k = np.empty((n, 3), dtype=dt)
+        vert_k[:, 0] = -np.asarray(model.vertex_ks_shape, dtype=dt)
+        vert_k[:, 1] = model.vertex_kd_shape
+        vert_k[:, 2] = -np.asarray(model.vertex_gamma, dtype=dt)
+        self.per_item = (
+            edge_k,
+            vert_k,
+            np.ascontiguousarray(model.rest_offsets, dtype=np.float64),
+            np.ascontiguousarray(model.anchor_weights, dtype=np.float64),
+        )
         mg = model.mass[:, None] * np.asarray(model.gravity, dtype=dt)
         self.mg = np.ascontiguousarray(mg if terms.gravity else np.zeros_like(mg), dtype=dt)
         self.rest = np.ascontiguousarray(model.rest_positions, dtype=dt)
@@ -225,7 +253,7 @@ class Prepared:
     def model_tuple(self, lanes: int, has_f: bool) -> tuple[Any, ...]:
         """The kernel's model tuple (see ``_core``) for ``lanes`` lanes."""
         rest, inv_mass = self.lane_data(lanes)
-        return (*self.topo, self.par, self.flags[has_f], self.mg, rest, inv_mass)
+        return (*self.topo, self.par, self.flags[has_f], self.mg, rest, inv_mass, *self.per_item)
 
     def lane_data(self, lanes: int) -> tuple[FloatArray, FloatArray]:
         """Rest positions and 1/m broadcast to (N, 3, lanes)."""

@@ -28,6 +28,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from cavity_env.physics.kernels._anchor import fit_goal
 from cavity_env.physics.kernels._coupled import TSTEP, add_contact, env_contact
 from cavity_env.physics.kernels._fpenv import FTZ_DAZ, get_mxcsr, set_mxcsr
 
@@ -42,21 +43,28 @@ FORCE, GRAD, XS, VS, ACC_X, ACC_V, F0, X, V = range(9)
 N_BUFFERS = 9
 
 # Model tuple: edge ends (E,) uint32, rest lengths (E,), faces (F, 3) uint32, constants, switches,
-# gravity m g (N, 3), rest positions and 1/m broadcast to (N, 3, L).
-EI, EJ, REST_LENGTH, FACES, PAR, FLAGS, MG, REST, INV_MASS = range(9)
+# gravity m g (N, 3), rest positions and 1/m broadcast to (N, 3, L), per-edge (ks, kd) (E, 2),
+# per-vertex (-k's, k'd, -gamma) (N, 3), the shape-matching rest offsets (N, 3) and weights (N,) in
+# float64.
+EI, EJ, REST_LENGTH, FACES, PAR, FLAGS, MG, REST, INV_MASS, EDGE_K, VERT_K, OFFSETS, WEIGHTS = range(13)
 # PAR: ks, kd, -k's, k'd, -gamma, -K, V_t, eps length, 1/6, 1, 0. FLAGS: surface, shape, shape damping,
-# node damping, volume, constant force (external or gravity).
+# node damping, volume, constant force (external or gravity), then the vertex pass of add_internal
+# (per-vertex constants or shape-matched anchors): its shape springs, node damping, shape-matched
+# anchors, shape damping. A term taken by the vertex pass has its flag above off.
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def edges_one(x, v, ei, ej, rest_length, par, force):  # type: ignore[no-untyped-def]
+def edges_one(x, v, ei, ej, rest_length, ek, par, force):  # type: ignore[no-untyped-def]
     """Eq. 2 for one environment, flat (3N,) arrays: each edge once, scattered to both ends.
 
     Its own function, on flat arrays: inside the larger loop nest LLVM ran out of registers and
-    reloaded pointers and strides on every edge (~15 % slower).
+    reloaded pointers and strides on every edge (~15 % slower). ``ek`` (E, 2): each edge's ks, kd
+    (the model's one ks and kd, as rounded to the dtype, where it has no per-edge factors).
     """
-    ks, kd, one, zero = par[0], par[1], par[9], par[10]
+    one, zero = par[9], par[10]
     for e in range(ei.shape[0]):
+        ks = ek[e, 0]
+        kd = ek[e, 1]
         i = 3 * ei[e]
         j = 3 * ej[e]
         dx0 = x[i] - x[j]
@@ -78,18 +86,20 @@ def edges_one(x, v, ei, ej, rest_length, par, force):  # type: ignore[no-untyped
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def edges_lanes(x, v, ei, ej, rest_length, par, force, small):  # type: ignore[no-untyped-def]
+def edges_lanes(x, v, ei, ej, rest_length, ek, par, force, small):  # type: ignore[no-untyped-def]
     """Eq. 2 for a chunk of lanes (N, 3, L), vectorised across lanes; ``small`` (5, L) is scratch.
 
     The same operations in the same order as :func:`edges_one`, lane by lane. The forces go through
     ``small`` and a second loop: stores to ``force`` inside the first would stop LLVM vectorising it.
     """
-    ks, kd, one, zero = par[0], par[1], par[9], par[10]
+    one, zero = par[9], par[10]
     nl = x.shape[2]
     for e in range(ei.shape[0]):
         i = ei[e]
         j = ej[e]
         r = rest_length[e]
+        ks = ek[e, 0]
+        kd = ek[e, 1]
         for lane in range(nl):
             dx0 = x[i, 0, lane] - x[j, 0, lane]
             dx1 = x[i, 1, lane] - x[j, 1, lane]
@@ -120,7 +130,7 @@ def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyp
     nl = x.shape[2] if lanes is None else 1
     if flags[0]:  # surface springs, eq. 2
         if lanes is None:
-            edges_lanes(x, v, mdl[EI], mdl[EJ], mdl[REST_LENGTH], par, force, small)
+            edges_lanes(x, v, mdl[EI], mdl[EJ], mdl[REST_LENGTH], mdl[EDGE_K], par, force, small)
         else:
             edges_one(
                 x.reshape(3 * n),
@@ -128,6 +138,7 @@ def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyp
                 mdl[EI],
                 mdl[EJ],
                 mdl[REST_LENGTH],
+                mdl[EDGE_K],
                 par,
                 force.reshape(3 * n),
             )
@@ -176,6 +187,36 @@ def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyp
                 force[i, 0, lane] -= m * u0
                 force[i, 1, lane] -= m * u1
                 force[i, 2, lane] -= m * u2
+    if flags[6] or flags[7]:  # the vertex pass: eq. 3 and eq. 1 with per-vertex constants or anchors
+        anchor = rest
+        if flags[8]:  # shape-matched virtual nodes into the (free again) volume-gradient buffer
+            fit_goal(x, mdl[OFFSETS], mdl[WEIGHTS], grad)
+            anchor = grad
+        vert = mdl[VERT_K]
+        for i in range(n):
+            neg_ks, kd_i, neg_gamma = vert[i, 0], vert[i, 1], vert[i, 2]
+            for lane in range(nl):
+                if flags[6]:
+                    d0 = x[i, 0, lane] - anchor[i, 0, lane]
+                    d1 = x[i, 1, lane] - anchor[i, 1, lane]
+                    d2 = x[i, 2, lane] - anchor[i, 2, lane]
+                    force[i, 0, lane] += neg_ks * d0
+                    force[i, 1, lane] += neg_ks * d1
+                    force[i, 2, lane] += neg_ks * d2
+                    if flags[9]:
+                        length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                        inv = one / length if length > eps_length else zero
+                        u0 = d0 * inv
+                        u1 = d1 * inv
+                        u2 = d2 * inv
+                        m = kd_i * (v[i, 0, lane] * u0 + v[i, 1, lane] * u1 + v[i, 2, lane] * u2)
+                        force[i, 0, lane] -= m * u0
+                        force[i, 1, lane] -= m * u1
+                        force[i, 2, lane] -= m * u2
+                if flags[7]:
+                    force[i, 0, lane] += neg_gamma * v[i, 0, lane]
+                    force[i, 1, lane] += neg_gamma * v[i, 1, lane]
+                    force[i, 2, lane] += neg_gamma * v[i, 2, lane]
 
 
 @nb.njit(inline="always", **OPTIONS)  # type: ignore[misc]
