@@ -154,7 +154,7 @@ def test_press_and_release_recovers() -> None:
     )
     pressed = float(diagnostics.shape_error(model, state.x)[0])
     assert pressed > 0.05
-    state = simulator.step(model, state, None, 5e-4, substeps=4000, **run)  # type: ignore[arg-type]
+    state = simulator.step(model, state, None, 5e-4, substeps=4000, integrator="rk4", backend="numba")
     assert float(diagnostics.shape_error(model, state.x)[0]) < 1e-3 * pressed
 
 
