@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from cavity_env.arrays import FloatArray, IntArray
-from cavity_env.physics.forces import SHAPE_DAMPING_EPS, enclosed_volume, volume_gradient
+from cavity_env.physics.forces import SHAPE_DAMPING_EPS, anchor_positions, enclosed_volume, volume_gradient
 from cavity_env.physics.model import Model
 
 __all__ = ["Jacobians", "block_pattern", "force_jacobians"]
@@ -197,6 +197,11 @@ def _add_edge_blocks(model: Model, pattern: _Pattern, outs: list[FloatArray], bl
         out[n + e :] -= blocks[:, k]
 
 
+def _blocks_of(value: float | FloatArray) -> float | FloatArray:
+    """A per-item constant broadcast against (K, 3, 3) blocks: a float as it is, (K,) as (K, 1, 1)."""
+    return value if isinstance(value, float) else np.asarray(value, dtype=np.float64)[:, None, None]
+
+
 def _surface_springs(
     model: Model,
     pattern: _Pattern,
@@ -216,17 +221,18 @@ def _surface_springs(
     u = dx * inv_len[:, None]
     uu = _outer(u, u)
     proj = np.eye(3) - uu  # du/d(dx) = proj / L
-    stretch = (model.ks * (length - model.rest_length) * inv_len)[:, None, None]
+    ks, kd = _blocks_of(model.edge_ks), _blocks_of(model.edge_kd)
+    stretch = (model.edge_ks * (length - model.rest_length) * inv_len)[:, None, None]
     rate = np.sum(dv * u, axis=1)
     # d/d(dx) of kd (dv . u) u = kd [u (proj dv)^T + (dv . u) proj] / L: not symmetric.
     pdv = dv - u * rate[:, None]
-    damp_x = (model.kd * inv_len)[:, None, None] * (_outer(u, pdv) + rate[:, None, None] * proj)
-    axial = model.ks * uu
+    damp_x = (model.edge_kd * inv_len)[:, None, None] * (_outer(u, pdv) + rate[:, None, None] * proj)
+    axial = ks * uu
     blocks = np.stack(
         [
             -(axial + stretch * proj + damp_x),
             -(axial + np.maximum(stretch, 0.0) * proj),
-            -model.kd * uu,
+            -kd * uu,
         ],
         axis=1,
     )
@@ -236,13 +242,21 @@ def _surface_springs(
 def _shape_springs(
     model: Model, x: FloatArray, v: FloatArray, jx: FloatArray, jd: FloatArray, jv: FloatArray
 ) -> None:
-    """Eq. 3: elastic ``-k's dx`` everywhere; the damping part outside the SHAPE_DAMPING_EPS ball."""
+    """Eq. 3: elastic ``-k's dx`` everywhere; the damping part outside the SHAPE_DAMPING_EPS ball.
+
+    Shape-matched anchors: ``dx = x - g(x)`` with the blocks of fixed anchors, i.e. without the
+    fit's own derivative ``dg/dx`` (dense, rank <= 6 per environment). The linearised implicit step
+    stays consistent (order 1) with any Jacobian; what it loses is that rigid motions see the anchor
+    stiffness in the solve.
+    """
     n = model.n_vertices
-    diag = np.eye(3) * model.ks_shape
+    diag = np.eye(3) * _blocks_of(model.vertex_ks_shape)
     jx[:n] -= diag
     jd[:n] -= diag
     if model.kd_shape > 0.0:
-        dx = x - model.rest_positions
+        kd_shape = _blocks_of(model.vertex_kd_shape)
+        anchor = model.rest_positions if model.anchor == "world" else anchor_positions(model, x[None])[0]
+        dx = x - anchor
         length = np.linalg.norm(dx, axis=1)
         # Same convention as forces.py: inside the ball the term is zero, so is its derivative.
         ok = length > SHAPE_DAMPING_EPS * model.bounding_radius
@@ -251,8 +265,8 @@ def _shape_springs(
         proj = (np.eye(3) - _outer(u, u)) * ok[:, None, None]
         rate = np.sum(v * u, axis=1)
         pv = (v - u * rate[:, None]) * ok[:, None]
-        jx[:n] -= model.kd_shape * inv_len[:, None, None] * (_outer(u, pv) + rate[:, None, None] * proj)
-        jv[:n] -= model.kd_shape * _outer(u, u)
+        jx[:n] -= kd_shape * inv_len[:, None, None] * (_outer(u, pv) + rate[:, None, None] * proj)
+        jv[:n] -= kd_shape * _outer(u, u)
 
 
 def _volume(
@@ -294,6 +308,6 @@ def force_jacobians(model: Model, x: FloatArray, v: FloatArray, pattern: _Patter
     if terms.shape_springs:
         _shape_springs(model, x64, v64, jx, jd, jv)
     if terms.node_damping:
-        jv[:n] -= model.gamma * np.eye(3)
+        jv[:n] -= _blocks_of(model.vertex_gamma) * np.eye(3)
     low_rank = _volume(model, pattern, x64, jx) if terms.volume else None
     return Jacobians(pattern, jx, jd, jv, low_rank)

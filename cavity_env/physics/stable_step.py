@@ -28,6 +28,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.contact import ContactLaw, contact_damping, contact_stiffness
 from cavity_env.physics.model import Model
 
@@ -61,13 +62,15 @@ class TopMode:
         return self.damping_rate / (2.0 * self.omega) if self.omega > 0 else math.inf
 
 
-def _edge_blocks(model: Model, coeff: float) -> sp.csr_matrix:
-    """Assemble ``sum_e coeff u u^T`` edge blocks at rest into a (3N, 3N) Laplacian-like matrix."""
+def _edge_blocks(model: Model, coeff: float | FloatArray) -> sp.csr_matrix:
+    """Assemble ``sum_e coeff_e u u^T`` edge blocks at rest into a (3N, 3N) Laplacian-like matrix
+    (``coeff``: one float, or one per edge)."""
     p = model.rest_positions.astype(np.float64)
     i, j = model.edges[:, 0], model.edges[:, 1]
     d = p[i] - p[j]
     u = d / np.linalg.norm(d, axis=1, keepdims=True)
-    blocks = coeff * np.einsum("ek,el->ekl", u, u)  # (E, 3, 3)
+    scale = coeff if isinstance(coeff, float) else np.asarray(coeff, dtype=np.float64)[:, None, None]
+    blocks = scale * np.einsum("ek,el->ekl", u, u)  # (E, 3, 3)
     rows, cols, vals = [], [], []
     kk, ll = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
     for a, b, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
@@ -76,6 +79,13 @@ def _edge_blocks(model: Model, coeff: float) -> sp.csr_matrix:
         vals.append((sign * blocks).ravel())
     n3 = 3 * model.n_vertices
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n3, n3))
+
+
+def _vertex_diag(value: float | FloatArray, n3: int) -> sp.csr_matrix:
+    """``value`` (one float, or one per vertex) on the diagonal of a (3N, 3N) matrix."""
+    if isinstance(value, float):
+        return value * sp.identity(n3, format="csr")
+    return sp.diags(np.repeat(np.asarray(value, dtype=np.float64), 3), format="csr")
 
 
 def reference_penetration(model: Model, max_penetration_m: float | None = None) -> float:
@@ -130,14 +140,16 @@ def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
     damping = sp.csr_matrix((n3, n3))
     eye = sp.identity(n3, format="csr")
     if terms.surface_springs:
-        stiffness = stiffness + _edge_blocks(model, model.ks)
-        damping = damping + _edge_blocks(model, model.kd)
+        stiffness = stiffness + _edge_blocks(model, model.edge_ks)
+        damping = damping + _edge_blocks(model, model.edge_kd)
     if terms.shape_springs:
         # The eq. 3 damping acts along dx only; taken as isotropic here (an upper bound on its rate).
-        stiffness = stiffness + model.ks_shape * eye
-        damping = damping + model.kd_shape * eye
+        # Shape-matched anchors: their stiffness at rest is k (I - P), P the rigid modes' projector in
+        # the k-weighted product, at most the fixed anchors' k I used here (an upper bound).
+        stiffness = stiffness + _vertex_diag(model.vertex_ks_shape, n3)
+        damping = damping + _vertex_diag(model.vertex_kd_shape, n3)
     if terms.node_damping:
-        damping = damping + model.gamma * eye
+        damping = damping + _vertex_diag(model.vertex_gamma, n3)
     k_contact, c_contact = contact_coefficients(model, max_penetration_m)
     if model.has_contact:
         stiffness = stiffness + k_contact * eye

@@ -1,25 +1,38 @@
 """Turn a validated :class:`~cavity_env.scene.spec.Scene` into a mesh and a physics :class:`Model`.
 
 Here the scene meets the mesh and physics layers: the mesh is built or loaded, vertices pinned,
-masses lumped, and the step checked against the integrator's stable-step estimate.
+masses lumped, the material's constants distributed over edges and vertices (per unit of surface,
+and by region), and the step checked against the integrator's stable-step estimate.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import cast
 
 import numpy as np
 
-from cavity_env.mesh import MeshError, SurfaceMesh, build_topology, cap_vertices, load_mesh, primitive
-from cavity_env.physics.model import IntArray, Model
+from cavity_env.mesh import (
+    MeshError,
+    SurfaceMesh,
+    build_topology,
+    cap_vertices,
+    load_mesh,
+    primitive,
+    unit_vector,
+    vertices_within,
+)
+from cavity_env.mesh.surface import face_areas
+from cavity_env.physics.model import FloatArray, IntArray, Model
 from cavity_env.physics.presets import resolve_preset
 from cavity_env.physics.simulator import Simulator
 from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.load import check_step_counts
-from cavity_env.scene.spec import IntegratorName, Scene
+from cavity_env.scene.spec import NAME_PATTERN, IntegratorName, MaterialRegionSpec, Scene
+from cavity_env.scene.strict import from_dict
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +102,142 @@ def pinned_vertices(scene: Scene, mesh: SurfaceMesh) -> IntArray:
     return np.unique(np.concatenate(caps))
 
 
+def vertex_areas(mesh: SurfaceMesh) -> FloatArray:
+    """Each vertex's share of the surface, one third of each triangle it belongs to, (N,), m^2 (the
+    areas the masses are lumped by)."""
+    third = face_areas(mesh.vertices, mesh.faces) / 3.0
+    lumped = np.bincount(mesh.faces.ravel(), weights=np.repeat(third, 3), minlength=mesh.n_vertices)
+    return np.asarray(lumped, dtype=np.float64)
+
+
+def edge_membrane_weights(mesh: SurfaceMesh, edges: IntArray, rest_length: FloatArray) -> FloatArray:
+    """``sum(A_T) / L_e^2`` over the (two) triangles of each edge, (E,), dimensionless.
+
+    Why this weight: a triangulated membrane whose edge springs are ``E t sum(A_T) / L^2`` has, for
+    equilateral triangles, the in-plane response of a sheet of Young's modulus E and thickness t
+    (Poisson ratio 1/3; Van Gelder 1998), the spring constant ``(sqrt(3) / 2) E t`` whatever the edge
+    length: the same sheet on any mesh.
+    """
+    areas = face_areas(mesh.vertices, mesh.faces)
+    f = mesh.faces
+    lo = np.minimum(f, np.roll(f, -1, axis=1)).ravel()
+    hi = np.maximum(f, np.roll(f, -1, axis=1)).ravel()
+    n = np.int64(mesh.n_vertices)
+    key = lo * n + hi
+    ekey = np.minimum(edges[:, 0], edges[:, 1]) * n + np.maximum(edges[:, 0], edges[:, 1])
+    order = np.argsort(ekey)
+    slot = order[np.searchsorted(ekey[order], key)]
+    total = np.bincount(slot, weights=np.repeat(areas, 3), minlength=len(edges))
+    out: FloatArray = total / rest_length**2
+    return out
+
+
+def material_regions(scene: Scene) -> dict[str, MaterialRegionSpec]:
+    """The scene's ``[material.regions.NAME]`` tables, validated like every other table."""
+    out = {}
+    for name, table in scene.material.regions.items():
+        where = f"material.regions.{name}"
+        if re.fullmatch(NAME_PATTERN, name) is None:
+            raise SceneError(
+                f"{scene.source}: [{where}]: region name {name!r} not allowed; allowed: text matching"
+                f" {NAME_PATTERN}",
+                [where],
+            )
+        if not isinstance(table, dict):
+            raise SceneError(f"{scene.source}: [{where}] must be a table, got {table!r}", [where])
+        out[name] = from_dict(MaterialRegionSpec, table, source=scene.source, table=where, error=SceneError)
+    return out
+
+
+def region_vertices(scene: Scene, name: str, region: MaterialRegionSpec, mesh: SurfaceMesh) -> IntArray:
+    """Indices of the rest vertices in one region (refused when it selects none)."""
+    where = f"{scene.source}: [material.regions.{name}]"
+    rest = mesh.vertices
+    if region.select == "ball":
+        idx = vertices_within(rest, region.center_m, region.radius_m)
+    elif region.select == "cone":
+        try:
+            axis = unit_vector(region.direction)
+        except ValueError as err:
+            raise SceneError(f"{where} direction: {err}", [f"material.regions.{name}.direction"]) from err
+        d = rest - rest.mean(axis=0)
+        norm = np.linalg.norm(d, axis=1)
+        cos = np.divide(d @ axis, norm, out=np.ones_like(norm), where=norm > 0.0)
+        idx = np.flatnonzero(cos >= np.cos(np.radians(region.angle_deg)))
+    else:
+        idx = np.unique(np.asarray(region.indices, dtype=np.int64))
+        if idx.size and idx.max() >= mesh.n_vertices:
+            raise SceneError(
+                f"{where} indices: {int(idx.max())} is out of range for a mesh of {mesh.n_vertices} vertices"
+                f" (allowed 0..{mesh.n_vertices - 1})",
+                [f"material.regions.{name}.indices"],
+            )
+    if idx.size == 0:
+        raise SceneError(
+            f"{where}: select = {region.select!r} selects no vertex of the mesh; widen it",
+            [f"material.regions.{name}"],
+        )
+    return np.asarray(idx, dtype=np.int64)
+
+
+def material_factors(scene: Scene, mesh: SurfaceMesh) -> tuple[FloatArray, FloatArray]:
+    """Per-vertex factors of the regions on (ks, kd, ks_shape, kd_shape, gamma), (N, 5); and the edges'
+    (ks, kd) factors, (E, 2), the mean of their two ends'."""
+    factors = np.ones((mesh.n_vertices, 5))
+    for name, region in material_regions(scene).items():
+        idx = region_vertices(scene, name, region, mesh)
+        scale = (region.ks_scale, region.kd_scale, region.ks_shape_scale, region.kd_shape_scale)
+        factors[idx] *= np.array([*scale, region.gamma_scale])
+    edges = mesh.edges
+    return factors, 0.5 * (factors[edges[:, 0], :2] + factors[edges[:, 1], :2])
+
+
+def material_constants(scene: Scene, mesh: SurfaceMesh) -> dict[str, object]:
+    """The Model's material keywords: the scalars of eq. 1-3 and, where they vary over the mesh, the
+    per-edge and per-vertex factors on them (``Model.edge_scale``, ``Model.vertex_scale``).
+
+    ``constants = "raw"`` without regions: the scalars alone, the paper's model exactly. ``per_unit``:
+    each scalar is the constant of an item of mean size, and the factors carry each item's size
+    (edges: :func:`edge_membrane_weights` or ``mean L / L_e``; vertices: area over mean area).
+    """
+    mat = scene.material
+    out: dict[str, object] = {
+        "bulk_modulus_pa": mat.bulk_modulus_pa,
+        "target_volume_ratio": mat.target_volume_ratio,
+        "anchor": mat.anchor,
+    }
+    edge_scale = vertex_scale = None
+    if mat.constants == "raw":
+        out.update(ks=mat.ks, kd=mat.kd, ks_shape=mat.ks_shape, kd_shape=mat.kd_shape, gamma=mat.gamma)
+    else:
+        edges = mesh.edges
+        rest_length = np.linalg.norm(mesh.vertices[edges[:, 1]] - mesh.vertices[edges[:, 0]], axis=1)
+        if mat.edge_law == "membrane":
+            weight = edge_membrane_weights(mesh, edges, rest_length)
+            ks, kd = mat.membrane_modulus_pa * mat.thickness_m, mat.membrane_viscosity_pa_s * mat.thickness_m
+        else:
+            weight = 1.0 / rest_length
+            ks, kd = mat.ks_length_n, mat.kd_length_n_s
+        mean_weight = float(weight.mean())
+        area = vertex_areas(mesh)
+        mean_area = float(area.mean())
+        out.update(
+            ks=ks * mean_weight,
+            kd=kd * mean_weight,
+            ks_shape=mat.ks_shape_per_area * mean_area,
+            kd_shape=mat.kd_shape_per_area * mean_area,
+            gamma=mat.gamma_per_area * mean_area,
+        )
+        edge_scale = np.repeat((weight / mean_weight)[:, None], 2, axis=1)
+        vertex_scale = np.repeat((area / mean_area)[:, None], 3, axis=1)
+    if mat.regions:
+        factors, edge_factors = material_factors(scene, mesh)
+        edge_scale = edge_factors if edge_scale is None else edge_scale * edge_factors
+        vertex_scale = factors[:, 2:] if vertex_scale is None else vertex_scale * factors[:, 2:]
+    out.update(edge_scale=edge_scale, vertex_scale=vertex_scale)
+    return out
+
+
 def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
     """The physics model of the scene (no stability check)."""
     mesh = build_mesh(scene) if mesh is None else mesh
@@ -97,20 +246,16 @@ def build_model(scene: Scene, mesh: SurfaceMesh | None = None) -> Model:
         topology = build_topology(mesh, scene.material.total_mass_kg, pinned=pinned)
     except ValueError as err:
         raise SceneError(f"{scene.source}: [support] {err}") from err
-    mat = scene.material
-    return Model.from_topology(
-        topology,
-        ks=mat.ks,
-        kd=mat.kd,
-        ks_shape=mat.ks_shape,
-        kd_shape=mat.kd_shape,
-        gamma=mat.gamma,
-        bulk_modulus_pa=mat.bulk_modulus_pa,
-        target_volume_ratio=mat.target_volume_ratio,
-        gravity=scene.simulation.gravity_m_s2,
-        terms=scene.terms,
-        dtype=scene.simulation.dtype,
-    )
+    try:
+        return Model.from_topology(
+            topology,
+            **material_constants(scene, mesh),
+            gravity=scene.simulation.gravity_m_s2,
+            terms=scene.terms,
+            dtype=scene.simulation.dtype,
+        )
+    except ValueError as err:  # e.g. regions that zero every shape spring
+        raise SceneError(f"{scene.source}: [material] {err}", ["material"]) from err
 
 
 MAX_SUBSTEPS = 100_000

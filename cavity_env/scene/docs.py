@@ -200,7 +200,26 @@ def _simulation_options() -> list[str]:
     ]
 
 
-_SUBTABLES: dict[str, Callable[[], list[str]]] = {"mesh": _mesh_params, "simulation": _simulation_options}
+def _material_regions() -> list[str]:
+    from cavity_env.scene.spec import MaterialRegionSpec
+
+    doc = inspect.getdoc(MaterialRegionSpec) or ""
+    body = " ".join(doc.split("\n\n", 1)[1].split()) if "\n\n" in doc else ""
+    return [
+        "#### `[material.regions.NAME]`",
+        "",
+        "Any number of named regions (NAME: letters, digits, `_`, `-`), each a table with these keys;",
+        "checked when the scene is built. " + body,
+        "",
+        *_field_table(MaterialRegionSpec),
+    ]
+
+
+_SUBTABLES: dict[str, Callable[[], list[str]]] = {
+    "mesh": _mesh_params,
+    "material": _material_regions,
+    "simulation": _simulation_options,
+}
 """Free-form sub-tables described after their parent table."""
 
 

@@ -51,7 +51,16 @@ class MeshSpec:
 
 @dataclass(frozen=True)
 class MaterialSpec:
-    """``[material]``: masses and the constants of eq. 1-3 and of the volume term."""
+    """``[material]``: masses and the constants of eq. 1-3 and of the volume term.
+
+    ``constants = "raw"`` (the default, the paper's): ``ks``, ``kd`` per edge and ``ks_shape``,
+    ``kd_shape``, ``gamma`` per vertex, so the organ's response depends on the mesh's resolution.
+    ``constants = "per_unit"``: the ``*_per_area`` keys and the membrane (or per-length) keys instead,
+    distributed by each edge's and vertex's share of the surface, so a finer mesh models the same organ
+    (``benchmarks/material/``); the raw ``ks`` ... ``gamma`` are then unused. The per-unit defaults are
+    the default 162-vertex sphere's raw constants (ks = 50 N/m, kd = 0.05 N s/m, ks_shape = 5 N/m,
+    gamma = 0.02 N s/m), spread per unit.
+    """
 
     total_mass_kg: float = spec(0.1, doc="Total mass, lumped on vertices by area.", unit="kg", gt=0.0, le=1e4)
     ks: float = spec(50.0, doc="Surface spring stiffness (eq. 2).", unit="N/m", ge=0.0, le=1e9)
@@ -67,6 +76,91 @@ class MaterialSpec:
     target_volume_ratio: float = spec(
         1.0, doc="Target volume over rest volume (volume term).", gt=0.0, le=10.0
     )
+    anchor: Literal["world", "shape_matched"] = spec(
+        "world",
+        doc="Virtual nodes of eq. 3: world = fixed at the rest positions (the paper); shape_matched = the"
+        " rest shape moved by the best-fit rigid motion of the current shape (Mueller et al. 2005), so"
+        " moving or turning the whole organ costs nothing.",
+    )
+    constants: Literal["raw", "per_unit"] = spec(
+        "raw",
+        doc="raw: ks, kd per edge and ks_shape, kd_shape, gamma per vertex (the paper; depends on the"
+        " mesh); per_unit: the membrane/per-length and *_per_area keys, distributed by edge and vertex"
+        " area (the same organ on any mesh).",
+    )
+    edge_law: Literal["membrane", "per_length"] = spec(
+        "membrane",
+        doc="per_unit edges: membrane = ks_e = E t sum(A_T) / L_e^2 over the edge's two triangles (a"
+        " triangulated membrane of modulus E, thickness t; Van Gelder 1998); per_length = ks_e ="
+        " ks_length_n / L_e (a rod).",
+    )
+    membrane_modulus_pa: float = spec(
+        57.8e3, doc="per_unit, membrane: Young's modulus E of the wall.", unit="Pa", ge=0.0, le=1e12
+    )
+    membrane_viscosity_pa_s: float = spec(
+        57.8,
+        doc="per_unit, membrane: wall viscosity (kd_e = this x t x the membrane weight, as ks_e).",
+        unit="Pa s",
+        ge=0.0,
+        le=1e9,
+    )
+    thickness_m: float = spec(1e-3, doc="per_unit, membrane: wall thickness t.", unit="m", gt=0.0, le=1.0)
+    ks_length_n: float = spec(
+        0.78, doc="per_unit, per_length: edge stiffness times rest length.", unit="N", ge=0.0, le=1e9
+    )
+    kd_length_n_s: float = spec(
+        7.8e-4, doc="per_unit, per_length: edge damping times rest length.", unit="N s", ge=0.0, le=1e6
+    )
+    ks_shape_per_area: float = spec(
+        2.63e4,
+        doc="per_unit: shape-spring stiffness per unit area (k's_i = this x vertex area).",
+        unit="N/m^3",
+        ge=0.0,
+        le=1e15,
+    )
+    kd_shape_per_area: float = spec(
+        0.0, doc="per_unit: shape-spring damping per unit area.", unit="N s/m^3", ge=0.0, le=1e12
+    )
+    gamma_per_area: float = spec(
+        105.0,
+        doc="per_unit: node damping per unit area (gamma_i = this x vertex area).",
+        unit="N s/m^3",
+        ge=0.0,
+        le=1e12,
+    )
+    regions: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={
+            "doc": "`[material.regions.NAME]`: regions whose constants are scaled (a stiff inclusion, a"
+            " thicker wall); see below."
+        },
+    )
+
+
+@dataclass(frozen=True)
+class MaterialRegionSpec:
+    """``[material.regions.NAME]``: a part of the surface whose constants are multiplied by factors.
+
+    A vertex is in the region by ``select``; each factor multiplies that vertex's shape-spring and
+    node-damping constants, and an edge's ``ks``/``kd`` by the mean of its two ends' factors (a
+    smooth boundary). Overlapping regions multiply. Works with either ``constants``.
+    """
+
+    select: Literal["ball", "cone", "indices"] = spec(
+        "ball",
+        doc="ball: rest positions within radius_m of center_m; cone: rest positions whose direction from"
+        " the rest centroid is within angle_deg of direction; indices: the listed indices.",
+    )
+    center_m: Vec3 = spec((0.0, 0.0, 0.0), doc="ball: centre.", unit="m")
+    radius_m: float = spec(0.01, doc="ball: radius.", unit="m", gt=0.0, le=1e3)
+    direction: Vec3 = spec((0.0, 0.0, 1.0), doc="cone: axis from the rest centroid (any non-zero length).")
+    angle_deg: float = spec(20.0, doc="cone: half-angle.", unit="deg", gt=0.0, le=180.0)
+    indices: tuple[int, ...] = spec((), doc="indices: vertex indices.", ge=0)
+    ks_scale: float = spec(1.0, doc="Factor on the surface spring stiffness.", ge=0.0, le=1e6)
+    kd_scale: float = spec(1.0, doc="Factor on the surface spring damping.", ge=0.0, le=1e6)
+    ks_shape_scale: float = spec(1.0, doc="Factor on the shape-spring stiffness.", ge=0.0, le=1e6)
+    kd_shape_scale: float = spec(1.0, doc="Factor on the shape-spring damping.", ge=0.0, le=1e6)
+    gamma_scale: float = spec(1.0, doc="Factor on the node damping.", ge=0.0, le=1e6)
 
 
 @dataclass(frozen=True)
