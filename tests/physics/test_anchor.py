@@ -167,3 +167,13 @@ def test_batch_equals_single_runs_bit_for_bit(rng) -> None:
         one = simulator.State(x=x[b : b + 1].copy(), v=v[b : b + 1].copy())
         one = simulator.step(model, one, None, 2e-4, substeps=5, integrator="rk4", backend="numba")
         assert np.array_equal(one.x[0], batch.x[b]) and np.array_equal(one.v[0], batch.v[b])
+
+
+def test_kernel_equals_reference_on_an_inverted_shape(rng) -> None:
+    """A mirrored shape (det A < 0): the kernel's Horn fallback and the reference's Kabsch agree."""
+    model = _model(terms=Terms(surface_springs=False, node_damping=False))
+    x = (model.rest_positions * np.array([1.0, 1.0, -1.0]))[None] + 0.01 * rng.standard_normal((2, 1, 3))
+    x = x + 0.02 * model.bounding_radius * rng.standard_normal(x.shape)
+    v = np.zeros_like(x)
+    expected = forces.total_force(model, x, v)
+    assert np.max(np.abs(kernels.forces(model, x, v) - expected)) <= 1e-12 * np.max(np.abs(expected))

@@ -106,8 +106,9 @@ class Prepared:
         eps_length = SHAPE_DAMPING_EPS * model.bounding_radius
         self.par = np.array([*consts, target, eps_length, 1.0 / 6.0, 1.0, 0.0], dtype=dt)
         # The vertex pass of _core.add_internal takes eq. 3 (and eq. 1 with per-vertex gamma) where the
-        # constants vary per vertex or the anchors move; the paper's model keeps its flat-loop terms.
-        shape_pass = terms.shape_springs and (model.vertex_scale is not None or model.anchor != "world")
+        # constants vary per vertex; the paper's constants keep their flat-loop terms (which read the
+        # shape-matched virtual nodes from a buffer where the anchors move).
+        shape_pass = terms.shape_springs and model.vertex_scale is not None
         gamma_pass = terms.node_damping and model.vertex_scale is not None
         shape_damping = terms.shape_springs and model.kd_shape > 0.0
         switches = [
@@ -120,7 +121,7 @@ class Prepared:
         vertex_pass = [
             shape_pass,
             gamma_pass,
-            shape_pass and model.anchor != "world",
+            terms.shape_springs and model.anchor != "world",
             shape_damping and shape_pass,
         ]
         # Switch 5 says whether a constant force (external or gravity) is added.
@@ -138,11 +139,15 @@ class Prepared:
         vert_k[:, 0] = -np.asarray(model.vertex_ks_shape, dtype=dt)
         vert_k[:, 1] = model.vertex_kd_shape
         vert_k[:, 2] = -np.asarray(model.vertex_gamma, dtype=dt)
+        # The fit's arrays, each with one more row: the offsets' weighted sum (zero but for round-off)
+        # and the weights' sum, so that the kernel's fit makes one pass (see _anchor.fit_goal).
+        w = np.asarray(model.anchor_weights, dtype=np.float64)
+        p = np.asarray(model.rest_offsets, dtype=np.float64)
         self.per_item = (
             edge_k,
             vert_k,
-            np.ascontiguousarray(model.rest_offsets, dtype=np.float64),
-            np.ascontiguousarray(model.anchor_weights, dtype=np.float64),
+            np.ascontiguousarray(np.vstack([p, w @ p])),
+            np.ascontiguousarray(np.append(w, w.sum())),
         )
         mg = model.mass[:, None] * np.asarray(model.gravity, dtype=dt)
         self.mg = np.ascontiguousarray(mg if terms.gravity else np.zeros_like(mg), dtype=dt)

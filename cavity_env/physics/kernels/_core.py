@@ -49,8 +49,8 @@ N_BUFFERS = 9
 EI, EJ, REST_LENGTH, FACES, PAR, FLAGS, MG, REST, INV_MASS, EDGE_K, VERT_K, OFFSETS, WEIGHTS = range(13)
 # PAR: ks, kd, -k's, k'd, -gamma, -K, V_t, eps length, 1/6, 1, 0. FLAGS: surface, shape, shape damping,
 # node damping, volume, constant force (external or gravity), then the vertex pass of add_internal
-# (per-vertex constants or shape-matched anchors): its shape springs, node damping, shape-matched
-# anchors, shape damping. A term taken by the vertex pass has its flag above off.
+# (per-vertex constants): its shape springs, its node damping; shape-matched anchors (the fit, into
+# GRAD); the vertex pass's shape damping. A term taken by the vertex pass has its flag above off.
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -172,12 +172,17 @@ def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyp
             for k in range(3):
                 for lane in range(nl):
                     force[i, k, lane] += small[4, lane] * grad[i, k, lane]
+    anchor = rest
+    if flags[8]:  # shape-matched virtual nodes into the (now free) volume-gradient buffer; the flat
+        # loops then read them there for the elastic part (advance's ``rf``)
+        fit_goal(x, mdl[OFFSETS], mdl[WEIGHTS], grad)
+        anchor = grad
     if flags[2]:  # eq. 3 damping along dx/|dx|, zero inside the SHAPE_DAMPING_EPS ball (branch-free)
         for i in range(n):
             for lane in range(nl):
-                d0 = x[i, 0, lane] - rest[i, 0, lane]
-                d1 = x[i, 1, lane] - rest[i, 1, lane]
-                d2 = x[i, 2, lane] - rest[i, 2, lane]
+                d0 = x[i, 0, lane] - anchor[i, 0, lane]
+                d1 = x[i, 1, lane] - anchor[i, 1, lane]
+                d2 = x[i, 2, lane] - anchor[i, 2, lane]
                 length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
                 inv = one / length if length > eps_length else zero
                 u0 = d0 * inv
@@ -187,11 +192,7 @@ def add_internal(x, v, mdl, force, grad, small, lanes):  # type: ignore[no-untyp
                 force[i, 0, lane] -= m * u0
                 force[i, 1, lane] -= m * u1
                 force[i, 2, lane] -= m * u2
-    if flags[6] or flags[7]:  # the vertex pass: eq. 3 and eq. 1 with per-vertex constants or anchors
-        anchor = rest
-        if flags[8]:  # shape-matched virtual nodes into the (free again) volume-gradient buffer
-            fit_goal(x, mdl[OFFSETS], mdl[WEIGHTS], grad)
-            anchor = grad
+    if flags[6] or flags[7]:  # the vertex pass: eq. 3 and eq. 1 with per-vertex constants
         vert = mdl[VERT_K]
         for i in range(n):
             neg_ks, kd_i, neg_gamma = vert[i, 0], vert[i, 1], vert[i, 2]
@@ -247,7 +248,10 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
     force, grad, xs, vs = bufs[FORCE], bufs[GRAD], bufs[XS], bufs[VS]
     size = x.size
     xf, vf, of, f0f = x.reshape(size), v.reshape(size), force.reshape(size), f0.reshape(size)
-    rf, im = mdl[REST].reshape(size), mdl[INV_MASS].reshape(size)
+    # the elastic part of eq. 3 pulls towards the virtual nodes: the rest positions, or the
+    # shape-matched ones that add_internal writes into the GRAD buffer for each stage's state
+    rf = bufs[GRAD].reshape(size) if flags[8] else mdl[REST].reshape(size)
+    im = mdl[INV_MASS].reshape(size)
     xsf, vsf = xs.reshape(size), vs.reshape(size)
     axf, avf = bufs[ACC_X].reshape(size), bufs[ACC_V].reshape(size)
     zero = par[10]
@@ -386,7 +390,7 @@ def forces(x, v, f, has_f, mdl, bufs, small, out, contact):  # type: ignore[no-u
     size = 3 * n
     force, f0 = bufs[FORCE], bufs[F0]
     par, flags = mdl[PAR], mdl[FLAGS]
-    rf = mdl[REST].reshape(size)
+    rf = bufs[GRAD].reshape(size) if flags[8] else mdl[REST].reshape(size)
     on = (flags[5], flags[1], flags[3])
     vpar = (par[2], par[4])
     for b in range(x.shape[0]):
