@@ -15,6 +15,7 @@ import argparse
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,9 +48,9 @@ AGREEMENT = 0.10
 
 def dent_under_refinement(
     subdivisions: Sequence[int], force_n: float, press_s: float, anchor: str
-) -> list[dict[str, object]]:
+) -> list[dict[str, Any]]:
     """One row per (constants, mesh): the dent at the end of a held press, and what it took."""
-    rows: list[dict[str, object]] = []
+    rows: list[dict[str, Any]] = []
     for constants in CONSTANTS:
         for level in subdivisions:
             overrides = {
@@ -81,13 +82,13 @@ def dent_under_refinement(
     return rows
 
 
-def spread(rows: list[dict[str, object]], constants: str) -> float:
+def spread(rows: list[dict[str, Any]], constants: str) -> float:
     """Largest over smallest dent of one kind of constants, minus 1."""
-    dents = [float(r["dent_mm"]) for r in rows if r["constants"] == constants]  # type: ignore[arg-type]
+    dents = [float(r["dent_mm"]) for r in rows if r["constants"] == constants]
     return max(dents) / min(dents) - 1.0
 
 
-def anchor_cost(substeps: int, rounds: int) -> list[dict[str, object]]:
+def anchor_cost(substeps: int, rounds: int) -> list[dict[str, Any]]:
     """Time per RK4 substep of the stomach scene (one environment, the kernel), per anchor, interleaved."""
     trials, names = [], []
     for anchor in ("world", "shape_matched"):
@@ -122,7 +123,7 @@ def anchor_cost(substeps: int, rounds: int) -> list[dict[str, object]]:
     ]
 
 
-def plot(rows: list[dict[str, object]], path: Path) -> None:
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
     """Dent against vertex count, one line per kind of constants."""
     import matplotlib
 
