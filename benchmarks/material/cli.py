@@ -59,7 +59,12 @@ def dent_under_refinement(
                 "material.anchor": anchor,
                 "press.force_n": force_n,
             }
-            built = build_scene(load_scene("press_sphere", overrides))
+            probe = build_scene(
+                load_scene("press_sphere", {**overrides, "simulation.allow_unstable_dt": True})
+            )
+            # the scene's step where it is stable, else half the estimate (a finer mesh is stiffer per mass)
+            dt_s = min(probe.scene.simulation.dt_s, 0.5 * probe.stable_dt_s)
+            built = build_scene(load_scene("press_sphere", {**overrides, "simulation.dt_s": dt_s}))
             setup = press_setup(built, backend="numba")
             model = built.model
             sim = Simulator(model, dt_s=setup.dt_s, substeps=round(press_s / setup.dt_s), integrator="rk4")
@@ -110,7 +115,7 @@ def anchor_cost(substeps: int, rounds: int) -> list[dict[str, Any]]:
         trials.append(Trial(run, units=substeps))
         names.append((anchor, model.n_vertices))
     timings = interleave(trials, rounds)
-    base = timings[0].best_s
+    base, base_cpu, base_median = timings[0].best_s, timings[0].cpu_s, timings[0].median_s
     return [
         {
             "anchor": anchor,
@@ -118,6 +123,9 @@ def anchor_cost(substeps: int, rounds: int) -> list[dict[str, Any]]:
             "best_us_per_substep": 1e6 * t.best_s,
             "median_us_per_substep": 1e6 * t.median_s,
             "ratio_to_world": t.best_s / base,
+            "best_cpu_us_per_substep": 1e6 * t.cpu_s,
+            "cpu_ratio_to_world": t.cpu_s / base_cpu,
+            "median_ratio_to_world": t.median_s / base_median,
         }
         for (anchor, n), t in zip(names, timings, strict=True)
     ]
@@ -152,6 +160,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_output_args(parser, RESULTS, "two meshes, a 0.2 s press, a few timing rounds")
     parser.add_argument("--force", type=float, default=0.5, help="press force, N (default %(default)s)")
     parser.add_argument("--press-s", type=float, default=3.0, help="press held for, s (default %(default)s)")
+    parser.add_argument(
+        "--rounds", type=int, default=40, help="interleaved timing rounds (default %(default)s)"
+    )
     args = parser.parse_args(argv)
     argv = list(argv) if argv is not None else []
     out = output_dir(args, RESULTS, "material")
@@ -160,10 +171,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     press_s = 0.2 if args.quick else args.press_s
     refine = dent_under_refinement(levels, args.force, press_s, "world")
     matched = dent_under_refinement(levels[-1:], args.force, press_s, "shape_matched")
-    cost = anchor_cost(substeps=12 if args.quick else 120, rounds=3 if args.quick else 15)
+    cost = anchor_cost(substeps=12 if args.quick else 120, rounds=3 if args.quick else args.rounds)
     ref_fields = ["constants", "vertices", "dent_mm", "max_speed_mm_s", "dt_s", "stable_dt_s", "wall_s"]
     write_csv(out / "material_refinement.csv", refine, ref_fields, decimals=6)
-    cost_fields = ["anchor", "vertices", "best_us_per_substep", "median_us_per_substep", "ratio_to_world"]
+    cost_fields = [
+        "anchor",
+        "vertices",
+        "best_us_per_substep",
+        "median_us_per_substep",
+        "best_cpu_us_per_substep",
+        "ratio_to_world",
+        "median_ratio_to_world",
+        "cpu_ratio_to_world",
+    ]
     write_csv(out / "material_anchor.csv", cost, cost_fields, decimals=4)
     plot(refine, out / "material_refinement.png")
     lines = [
@@ -196,19 +216,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "Shape-matched anchors on the finest mesh, same press: "
         + ", ".join(f"{r['constants']} {r['dent_mm']:.4g} mm" for r in matched)
-        + " (the pinned base holds the organ, so the dent matches the world anchors' closely).",
+        + ": deeper than with world anchors, since the virtual nodes follow the fit of the pressed"
+        " shape (its centroid moves and turns with the dent), so they resist only what is not rigid.",
         "",
         "## Cost of shape-matched anchors (stomach, RK4, one environment, kernel, interleaved)",
         "",
         *markdown_table(
-            ("anchor", "vertices", "best us/substep", "median us/substep", "best / world"),
+            (
+                "anchor",
+                "vertices",
+                "best us/substep",
+                "median us/substep",
+                "best CPU us/substep",
+                "best / world",
+                "median / world",
+                "CPU / world",
+            ),
             [
                 (
                     r["anchor"],
                     r["vertices"],
                     f"{r['best_us_per_substep']:.1f}",
                     f"{r['median_us_per_substep']:.1f}",
+                    f"{r['best_cpu_us_per_substep']:.1f}",
                     f"{r['ratio_to_world']:.3f}",
+                    f"{r['median_ratio_to_world']:.3f}",
+                    f"{r['cpu_ratio_to_world']:.3f}",
                 )
                 for r in cost
             ],

@@ -1,10 +1,22 @@
 """The stable-step estimate: the largest step each integrator takes on the model without growing.
 
-The estimate linearises the model at rest, finds its highest mode (angular frequency ``omega_max``
+The estimate linearises the model at rest (or, :func:`deformed_top_mode`, at any state), finds its
+highest mode (angular frequency ``omega_max``
 of the mass-weighted stiffness, with that mode's damping rate ``c``) and returns the largest step
 ``h`` for which the integrator's amplification matrix on ``q'' + c q' + omega^2 q = 0`` has spectral
 radius <= 1. The guard flags environments whose state is non-finite or blown up; it never clamps or
 repairs anything.
+
+Deformed states. A held press stretches springs, and a stretched spring's transverse stiffness
+``ks (1 - r / L)`` adds to the axial one, so the highest mode of a deformed organ can be stiffer than
+at rest: measured from a 15 % squash, the stable limit fell to 0.94x the rest estimate for the damped
+stomach with RK4 and to 0.59-0.92x for undamped semi-implicit Euler. :func:`deformed_top_mode`
+linearises at a given state (the exact force Jacobians of :mod:`cavity_env.physics.jacobians`, contact
+excluded), :func:`stable_dt_at` gives that state's limit, and :data:`DEFORMED_MARGIN` is the share of
+the rest estimate that :func:`cavity_env.scene.build_scene` accepts (``tests/stability/
+test_deformed.py`` drives every shipped scene to its largest admissible deformation, its probes'
+largest force held, at its own step, and checks both that it stays stable and that the step is within
+the deformed state's limit).
 
 Contact (a model with tools or planes) is one more spring at every free vertex, as
 :func:`cavity_env.physics.contact.contact_stiffness` says: the law's effective stiffness
@@ -176,6 +188,51 @@ def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
         also = (TopMode(omega=math.sqrt(max(float(psi @ (a @ psi)) + volume_gain, 0.0)), damping_rate=rate),)
     lam = lam + volume_gain
     return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)), also=also)
+
+
+DEFORMED_MARGIN = 0.9
+"""Share of the rest estimate that a scene's step may use (``build_scene`` refuses more, unless
+``allow_unstable_dt``): room for the stiffening of deformed states. The shipped scenes use 0.13-0.81
+of their estimates, and at their largest deformations their limits stay above 0.9x the rest estimate
+(``tests/stability/test_deformed.py`` checks it). Not a guarantee for any deformation:
+:func:`stable_dt_at` checks a given state."""
+
+
+def deformed_top_mode(model: Model, x: FloatArray, v: FloatArray | None = None) -> TopMode:
+    """Highest mode of the model linearised at the state ``x`` (N, 3) (velocities ``v``, default 0):
+    the top eigenpair of ``M^-1/2 K M^-1/2`` over the free vertices with ``K`` the symmetric part of
+    ``-df/dx`` (exact: stretched springs' transverse stiffness in, compressed ones' negative one too;
+    the volume term's rank-1 part included) and the damping rate of ``-df/dv`` on that mode.
+
+    Contact is not linearised here (use :func:`top_mode`'s reference penetration for it); the anchors'
+    own fit derivative is left out (the fixed-anchor blocks are an upper bound on it).
+    """
+    from cavity_env.physics.jacobians import force_jacobians
+
+    x64 = np.asarray(x, dtype=np.float64)
+    v64 = np.zeros_like(x64) if v is None else np.asarray(v, dtype=np.float64)
+    jac = force_jacobians(model, x64, v64)
+    stiffness = -0.5 * (jac.dfdx + jac.dfdx.T)
+    damping = -0.5 * (jac.dfdv + jac.dfdv.T)
+    free = np.repeat(~np.asarray(model.pinned), 3)
+    inv_sqrt_m = 1.0 / np.sqrt(np.repeat(model.mass.astype(np.float64), 3))[free]
+    scale = sp.diags(inv_sqrt_m)
+    a = sp.csr_matrix(scale @ stiffness[free][:, free] @ scale)
+    c = sp.csr_matrix(scale @ damping[free][:, free] @ scale)
+    if jac.low_rank is not None:
+        u, w = (arr[free] * inv_sqrt_m for arr in jac.low_rank)
+        dense = a.toarray() - 0.5 * (np.outer(u, w) + np.outer(w, u))
+        vals, vecs = np.linalg.eigh(dense)
+        lam, phi = float(vals[-1]), vecs[:, -1]
+    else:
+        lam, phi = _top_pair(a)
+    return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)))
+
+
+def stable_dt_at(model: Model, integrator: str, x: FloatArray, v: FloatArray | None = None) -> float:
+    """Largest stable step of ``integrator`` for the model linearised at ``x`` (N, 3), s
+    (:func:`deformed_top_mode`; as :func:`stable_dt` otherwise)."""
+    return stable_dt(model, integrator, deformed_top_mode(model, x, v))
 
 
 def max_tool_speed(model: Model, dt_s: float) -> float:

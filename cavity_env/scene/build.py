@@ -28,7 +28,7 @@ from cavity_env.mesh.surface import face_areas
 from cavity_env.physics.model import FloatArray, IntArray, Model
 from cavity_env.physics.presets import resolve_preset
 from cavity_env.physics.simulator import Simulator
-from cavity_env.physics.stable_step import TopMode, stable_dt, top_mode
+from cavity_env.physics.stable_step import DEFORMED_MARGIN, TopMode, stable_dt, top_mode
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.load import check_step_counts
 from cavity_env.scene.spec import NAME_PATTERN, IntegratorName, MaterialRegionSpec, Scene
@@ -289,7 +289,8 @@ def apply_preset(scene: Scene, model: Model, mode: TopMode) -> Scene:
 
 
 def build_scene(scene: Scene) -> BuiltScene:
-    """Build the scene, resolve its preset, and refuse a step beyond the stable-step estimate unless
+    """Build the scene, resolve its preset, and refuse a step beyond
+    :data:`~cavity_env.physics.stable_step.DEFORMED_MARGIN` times the stable-step estimate unless
     overridden."""
     mesh = build_mesh(scene)
     model = build_model(scene, mesh)
@@ -298,12 +299,16 @@ def build_scene(scene: Scene) -> BuiltScene:
     check_step_counts(scene)  # again: a preset may have shortened the step
     sim = scene.simulation
     limit = stable_dt(model, sim.integrator, mode)
-    if sim.dt_s > limit and not sim.allow_unstable_dt:
+    accepted = DEFORMED_MARGIN * limit
+    # (1 + 1e-12): a preset's step is the control period split at its fraction of the estimate,
+    # which may round an ulp above the same product computed here
+    if sim.dt_s > accepted * (1.0 + 1e-12) and not sim.allow_unstable_dt:
         shown = "0 (unstable at every step)" if limit == 0.0 else f"{limit:.3g} s"
         raise SceneError(
             f"{scene.source}: [simulation] dt_s = {sim.dt_s:g}: beyond the stable-step estimate {shown} of"
             f" integrator {sim.integrator!r} for this model (omega_max = {mode.omega:.4g} rad/s, damping"
-            f" ratio {mode.damping_ratio:.3g}); lower dt_s, pick another integrator, or set"
+            f" ratio {mode.damping_ratio:.3g}) times the margin {DEFORMED_MARGIN:g} kept for deformed"
+            f" states (allowed: dt_s <= {accepted:.3g} s); lower dt_s, pick another integrator, or set"
             " allow_unstable_dt = true"
         )
     return BuiltScene(scene=scene, mesh=mesh, model=model, top_mode=mode, stable_dt_s=limit)
