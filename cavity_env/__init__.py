@@ -15,7 +15,7 @@ import gymnasium
 
 __version__ = "0.1.0"
 
-RL_SCENES = ("sphere", "stomach", "colon", "balloon")
+RL_SCENES = ("sphere", "stomach", "colon", "balloon", "stomach_inclusion")
 """The shipped RL scenes (``kind = "reach"``), each also registered as ``CavityReach-<Name>-v0``."""
 
 gymnasium.register(

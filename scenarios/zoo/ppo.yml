@@ -39,3 +39,7 @@ CavityReach-Colon-v0:
 CavityReach-Balloon-v0:
   <<: *ppo-defaults
   n_timesteps: !!float 1e5
+
+CavityReach-Stomach_inclusion-v0:
+  <<: *ppo-defaults
+  n_timesteps: !!float 1e5

@@ -36,3 +36,6 @@ CavityReach-Colon-v0:
 
 CavityReach-Balloon-v0:
   <<: *sac-her-defaults
+
+CavityReach-Stomach_inclusion-v0:
+  <<: *sac-her-defaults

@@ -27,7 +27,7 @@ from cavity_env.physics.stable_step import (
 from cavity_env.scene import SceneError, build_scene, load_scene
 from tests.conftest import sphere_model
 
-REACH = ("sphere", "stomach", "colon", "balloon")
+REACH = ("sphere", "stomach", "colon", "balloon", "stomach_inclusion")
 EXPERIMENTS = ("press_sphere", "press_stomach")
 
 

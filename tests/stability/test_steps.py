@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cavity_env.physics import Model, State, stable_dt, step, top_mode, total_energy, unstable_mask
+from cavity_env.physics.stable_step import DEFORMED_MARGIN
 from cavity_env.scene import SceneError
 
 from .conftest import built_sphere, probe_forces, simulate
@@ -89,12 +90,14 @@ def test_measured_limit_is_within_the_stated_factor_of_the_estimate(overrides: d
 
 @pytest.mark.parametrize("name", EXPLICIT)
 def test_a_step_past_the_estimate_is_refused_at_load(name: str) -> None:
-    """1 % past the estimate: SceneError naming the estimate and the way out; at the estimate: builds."""
+    """1 % past the accepted share of the estimate (DEFORMED_MARGIN, room for deformed states):
+    SceneError naming the estimate and the way out; at that share: builds."""
     built = built_sphere({"simulation.integrator": name, "simulation.allow_unstable_dt": True})
     limit = built.stable_dt_s
+    accepted = DEFORMED_MARGIN * limit
     with pytest.raises(SceneError, match=r"beyond the stable-step estimate .* allow_unstable_dt"):
-        built_sphere({"simulation.integrator": name, "simulation.dt_s": 1.01 * limit})
-    assert built_sphere({"simulation.integrator": name, "simulation.dt_s": limit}).stable_dt_s == limit
+        built_sphere({"simulation.integrator": name, "simulation.dt_s": 1.01 * accepted})
+    assert built_sphere({"simulation.integrator": name, "simulation.dt_s": accepted}).stable_dt_s == limit
 
 
 @pytest.mark.parametrize("factor", [1.5, 3.0, 10.0])
