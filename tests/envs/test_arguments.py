@@ -60,8 +60,9 @@ def test_reset_options_choose_sites_and_scale_the_material() -> None:
     assert env.batch.sites[0].tolist() == sites.tolist()
     env.reset(seed=0)
     soft_goal = np.abs(env.batch.desired[0]).max()
-    env.reset(seed=0, options={"material_scale": 4.0})
-    assert env.task.scene.material.ks == 4.0 * load_scene("sphere").material.ks
+    # 3x: at 4x the sphere's step is 0.94 of the stiffer model's estimate, past DEFORMED_MARGIN
+    env.reset(seed=0, options={"material_scale": 3.0})
+    assert env.task.scene.material.ks == 3.0 * load_scene("sphere").material.ks
     assert np.abs(env.batch.desired[0]).max() < 0.5 * soft_goal
     env.step(env.action_space.sample())
     env.reset(seed=0)
