@@ -143,22 +143,25 @@ def _top_pair(a: sp.csr_matrix) -> tuple[float, NDArray[np.float64]]:
     return float(vals[0]), vecs[:, 0]
 
 
-def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
+def top_mode(model: Model, max_penetration_m: float | None = None, elastic_scale: float = 1.0) -> TopMode:
     """Highest mode of the model linearised at rest (free vertices only), contact included at the
-    reference penetration (:func:`reference_penetration`; ``max_penetration_m`` overrides it)."""
+    reference penetration (:func:`reference_penetration`; ``max_penetration_m`` overrides it).
+
+    ``elastic_scale`` multiplies the springs' and the volume term's stiffness (not the contact's): what
+    :func:`accepted_dt` uses to leave room for deformed states."""
     terms = model.terms
     n3 = 3 * model.n_vertices
     stiffness = sp.csr_matrix((n3, n3))
     damping = sp.csr_matrix((n3, n3))
     eye = sp.identity(n3, format="csr")
     if terms.surface_springs:
-        stiffness = stiffness + _edge_blocks(model, model.edge_ks)
+        stiffness = stiffness + elastic_scale * _edge_blocks(model, model.edge_ks)
         damping = damping + _edge_blocks(model, model.edge_kd)
     if terms.shape_springs:
         # The eq. 3 damping acts along dx only; taken as isotropic here (an upper bound on its rate).
         # Shape-matched anchors: their stiffness at rest is k (I - P), P the rigid modes' projector in
         # the k-weighted product, at most the fixed anchors' k I used here (an upper bound).
-        stiffness = stiffness + _vertex_diag(model.vertex_ks_shape, n3)
+        stiffness = stiffness + elastic_scale * _vertex_diag(model.vertex_ks_shape, n3)
         damping = damping + _vertex_diag(model.vertex_kd_shape, n3)
     if terms.node_damping:
         damping = damping + _vertex_diag(model.vertex_gamma, n3)
@@ -181,7 +184,7 @@ def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
 
         g = volume_gradient(model, model.rest_positions[None].astype(np.float64))[0].reshape(-1)[free]
         g = g * inv_sqrt_m
-        volume_gain = model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
+        volume_gain = elastic_scale * model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
     also: tuple[TopMode, ...] = ()
     if c_contact > 0.0:
         rate, psi = _top_pair(c)
@@ -191,11 +194,31 @@ def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
 
 
 DEFORMED_MARGIN = 0.9
-"""Share of the rest estimate that a scene's step may use (``build_scene`` refuses more, unless
-``allow_unstable_dt``): room for the stiffening of deformed states. The shipped scenes use 0.13-0.81
-of their estimates, and at their largest deformations their limits stay above 0.9x the rest estimate
-(``tests/stability/test_deformed.py`` checks it). Not a guarantee for any deformation:
+"""Room kept for the stiffening of deformed states: :func:`accepted_dt` (what ``build_scene``
+accepts unless ``allow_unstable_dt``) is the stable step of the model whose elastic stiffness is
+``1 / DEFORMED_MARGIN^2`` times its rest value, i.e. whose elastic modes are ``1 / DEFORMED_MARGIN``
+times faster; contact stays at its reference penetration (already the deepest a scene allows). For a
+model without contact and without damping that is ``DEFORMED_MARGIN`` times the rest estimate. The
+shipped scenes use 0.13-0.81 of their rest estimates (the contact scenes 0.99, of an estimate whose
+elastic part is small), and at their largest deformations their limits stay above 0.99x the rest
+estimate (``tests/stability/test_deformed.py``). Not a guarantee for any deformation:
 :func:`stable_dt_at` checks a given state."""
+
+
+def accepted_dt(
+    model: Model, integrator: str, mode: TopMode | None = None, max_penetration_m: float | None = None
+) -> float:
+    """The largest step a scene may take on ``model``, s: :func:`stable_dt` with the elastic stiffness
+    raised by ``1 / DEFORMED_MARGIN^2`` (see there). ``mode``: the model's :func:`top_mode`, if known
+    (without contact the raised mode is then that one, faster; with contact it is solved again)."""
+    boost = 1.0 / DEFORMED_MARGIN**2
+    mode = top_mode(model, max_penetration_m) if mode is None else mode
+    if model.has_contact:
+        raised = top_mode(model, max_penetration_m, elastic_scale=boost)
+    else:
+        raised = TopMode(omega=mode.omega / DEFORMED_MARGIN, damping_rate=mode.damping_rate, also=mode.also)
+    rest = stable_dt(model, integrator, mode)
+    return min(stable_dt(model, integrator, raised), rest)
 
 
 def deformed_top_mode(model: Model, x: FloatArray, v: FloatArray | None = None) -> TopMode:

@@ -43,3 +43,7 @@ CavityReach-Balloon-v0:
 CavityReach-Stomach_inclusion-v0:
   <<: *ppo-defaults
   n_timesteps: !!float 1e5
+
+CavityReach-Stomach_on_table-v0:
+  <<: *ppo-defaults
+  n_timesteps: !!float 1e5

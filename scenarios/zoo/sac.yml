@@ -39,3 +39,6 @@ CavityReach-Balloon-v0:
 
 CavityReach-Stomach_inclusion-v0:
   <<: *sac-her-defaults
+
+CavityReach-Stomach_on_table-v0:
+  <<: *sac-her-defaults

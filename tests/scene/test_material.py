@@ -142,3 +142,24 @@ def test_inclusion_scene_runs_in_the_reach_env() -> None:
     for _ in range(3):
         _, reward, _, _, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and not info["unstable"]
+
+
+def test_organ_on_table_rests_on_it_and_runs_in_the_reach_env() -> None:
+    """stomach_on_table: nothing pinned, gravity, shape-matched anchors, a table with friction. Left
+    alone it settles onto the table (the table carries its weight) and stays there; the env runs."""
+    built = build_scene(load_scene("stomach_on_table"))
+    model, sim = built.model, built.scene.simulation
+    assert model.anchor == "shape_matched" and not model.pinned.any() and model.planes is not None
+    run = Simulator(model, dt_s=sim.dt_s, substeps=round(1.0 / sim.dt_s))
+    state = run.advance(model.state())
+    assert np.abs(state.v).max() < 1e-3  # at rest on the table
+    table_y = float(model.planes.point_m[0, 1])
+    assert 0.0 < float(state.x[0, :, 1].max()) - table_y < built.scene.contact.max_penetration_m
+    x = state.x + np.array([0.02, 0.0, 0.01])  # slid along the table: the anchors do not mind
+    moved = forces.shape_spring_force(model, x, np.zeros_like(x))
+    np.testing.assert_allclose(moved, forces.shape_spring_force(model, state.x, state.v), atol=1e-12)
+    env = CavityReachEnv("stomach_on_table")
+    env.reset(seed=0)
+    for _ in range(3):
+        _, reward, _, _, info = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and not info["unstable"]

@@ -4,9 +4,9 @@ A reach scene's largest admissible deformation is every probe at its largest for
 the friction cone's edge where it has tangential components; a grasp probe also pulls), held for a
 whole episode; an experiment's is its press held for ``press_s``. Each runs at the scene's own step and
 must stay stable, and the step must be within the limit of the model linearised at the state reached
-(:func:`cavity_env.physics.stable_step.stable_dt_at`) and that limit within
+(:func:`cavity_env.physics.stable_step.stable_dt_at`) and that limit above
 :data:`~cavity_env.physics.stable_step.DEFORMED_MARGIN` of the rest estimate (what ``build_scene``
-relies on).
+relies on, through ``accepted_dt``).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from cavity_env.experiments.press_release import press_setup
 from cavity_env.physics import Control, Simulator, guard
 from cavity_env.physics.stable_step import (
     DEFORMED_MARGIN,
+    accepted_dt,
     deformed_top_mode,
     stable_dt,
     stable_dt_at,
@@ -27,7 +28,7 @@ from cavity_env.physics.stable_step import (
 from cavity_env.scene import SceneError, build_scene, load_scene
 from tests.conftest import sphere_model
 
-REACH = ("sphere", "stomach", "colon", "balloon", "stomach_inclusion")
+REACH = ("sphere", "stomach", "colon", "balloon", "stomach_inclusion", "stomach_on_table")
 EXPERIMENTS = ("press_sphere", "press_stomach")
 
 
@@ -94,8 +95,10 @@ def test_stretched_springs_stiffen_the_top_mode() -> None:
 def test_build_refuses_a_step_past_the_margin() -> None:
     built = build_scene(load_scene("sphere"))
     dt = 0.95 * built.stable_dt_s
-    with pytest.raises(SceneError, match=r"times the margin 0\.9 kept for deformed states"):
+    with pytest.raises(SceneError, match=r"less the margin kept for deformed states"):
         build_scene(load_scene("sphere", {"simulation.dt_s": dt}))
     allowed = {"simulation.dt_s": dt, "simulation.allow_unstable_dt": True}
     assert build_scene(load_scene("sphere", allowed)).scene.simulation.dt_s == dt
-    assert build_scene(load_scene("sphere", {"simulation.dt_s": 0.89 * built.stable_dt_s}))
+    accepted = accepted_dt(built.model, "rk4")
+    assert accepted == pytest.approx(DEFORMED_MARGIN * built.stable_dt_s, rel=0.03)  # lightly damped
+    assert build_scene(load_scene("sphere", {"simulation.dt_s": accepted}))
