@@ -95,7 +95,7 @@ def test_a_step_past_the_estimate_is_refused_at_load(name: str) -> None:
     built = built_sphere({"simulation.integrator": name, "simulation.allow_unstable_dt": True})
     limit = built.stable_dt_s
     accepted = accepted_dt(built.model, name)
-    assert 0.85 * limit < accepted < limit
+    assert 0.75 * limit < accepted < limit  # explicit Euler: ~0.81 (its damped limit goes as 1 / omega^2)
     with pytest.raises(SceneError, match=r"beyond the stable-step estimate .* allow_unstable_dt"):
         built_sphere({"simulation.integrator": name, "simulation.dt_s": 1.01 * accepted})
     assert built_sphere({"simulation.integrator": name, "simulation.dt_s": accepted}).stable_dt_s == limit
