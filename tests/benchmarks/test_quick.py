@@ -144,12 +144,28 @@ def test_quick_refuses_committed_results(tmp_path: Path) -> None:
     temporary.rmdir()
 
 
+def test_material_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The refinement study on two meshes (raw and per-unit) and the anchor cost, both anchors."""
+    from benchmarks.material.cli import main
+
+    out = _quick(main, tmp_path)
+    assert "## Dent under refinement" in (out / "material.md").read_text()
+    rows = _csv(out / "material_refinement.csv")
+    assert {r["constants"] for r in rows} == {"raw", "per_unit"} and all(
+        float(r["dent_mm"]) > 0 for r in rows
+    )
+    cost = _csv(out / "material_anchor.csv")
+    assert [r["anchor"] for r in cost] == ["world", "shape_matched"]
+    assert (out / "material_refinement.png").stat().st_size > 0
+
+
 ENTRY_POINTS = (
     "benchmarks.physics",
     "benchmarks.envs",
     "benchmarks.envs.overhead",
     "benchmarks.tradeoff",
     "benchmarks.paper",
+    "benchmarks.material",
     "benchmarks.agents.run_benchmark",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",

@@ -177,3 +177,12 @@ def test_kernel_equals_reference_on_an_inverted_shape(rng) -> None:
     v = np.zeros_like(x)
     expected = forces.total_force(model, x, v)
     assert np.max(np.abs(kernels.forces(model, x, v) - expected)) <= 1e-12 * np.max(np.abs(expected))
+
+
+def test_kernel_equals_reference_in_float32(rng) -> None:
+    model = _model(kd_shape=0.2, dtype="float32")
+    x, v = _deformed(model, rng)
+    x, v = x.astype(np.float32), v.astype(np.float32)
+    expected = forces.total_force(model, x, v).astype(np.float64)
+    actual = kernels.forces(model, x, v).astype(np.float64)
+    assert np.max(np.abs(actual - expected)) <= 1e-4 * np.max(np.abs(expected))
