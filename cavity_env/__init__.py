@@ -18,7 +18,7 @@ import gymnasium
 
 __version__ = "0.1.0"
 
-RL_SCENES = ("sphere", "stomach", "colon", "balloon")
+RL_SCENES = ("sphere", "stomach", "colon", "balloon", "stomach_inclusion", "stomach_on_table")
 """The shipped RL scenes (``kind = "reach"``), each also registered as ``CavityReach-<Name>-v0``."""
 
 TOOL_SCENES = ("sphere_tool", "stomach_tools", "stomach_plane")
@@ -38,9 +38,14 @@ gymnasium.register(
     vector_entry_point="cavity_env.envs.vector:CavityReachVectorEnv",
     max_episode_steps=None,
 )
-for _scene in RL_SCENES:
+REACH_IDS = {
+    scene: "CavityReach-" + "".join(w.capitalize() for w in scene.split("_")) + "-v0" for scene in RL_SCENES
+}
+"""The id of each shipped reach scene: ``stomach_on_table`` is ``CavityReach-StomachOnTable-v0``."""
+
+for _scene, _reach_id in REACH_IDS.items():
     gymnasium.register(
-        id=f"CavityReach-{_scene.capitalize()}-v0",
+        id=_reach_id,
         entry_point="cavity_env.envs.reach:make_reach_env",
         vector_entry_point="cavity_env.envs.vector:CavityReachVectorEnv",
         max_episode_steps=None,

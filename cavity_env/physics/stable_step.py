@@ -1,10 +1,22 @@
 """The stable-step estimate: the largest step each integrator takes on the model without growing.
 
-The estimate linearises the model at rest, finds its highest mode (angular frequency ``omega_max``
+The estimate linearises the model at rest (or, :func:`deformed_top_mode`, at any state), finds its
+highest mode (angular frequency ``omega_max``
 of the mass-weighted stiffness, with that mode's damping rate ``c``) and returns the largest step
 ``h`` for which the integrator's amplification matrix on ``q'' + c q' + omega^2 q = 0`` has spectral
 radius <= 1. The guard flags environments whose state is non-finite or blown up; it never clamps or
 repairs anything.
+
+Deformed states. A held press stretches springs, and a stretched spring's transverse stiffness
+``ks (1 - r / L)`` adds to the axial one, so the highest mode of a deformed organ can be stiffer than
+at rest: measured from a 15 % squash, the stable limit fell to 0.94x the rest estimate for the damped
+stomach with RK4 and to 0.59-0.92x for undamped semi-implicit Euler. :func:`deformed_top_mode`
+linearises at a given state (the exact force Jacobians of :mod:`cavity_env.physics.jacobians`, contact
+excluded), :func:`stable_dt_at` gives that state's limit, and :data:`DEFORMED_MARGIN` is the share of
+the rest estimate that :func:`cavity_env.scene.build_scene` accepts (``tests/stability/
+test_deformed.py`` drives every shipped scene to its largest admissible deformation, its probes'
+largest force held, at its own step, and checks both that it stays stable and that the step is within
+the deformed state's limit).
 
 Contact (a model with tools or planes) is one more spring at every free vertex, as
 :func:`cavity_env.physics.contact.contact_stiffness` says: the law's effective stiffness
@@ -28,6 +40,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from cavity_env.arrays import FloatArray
 from cavity_env.physics.contact import ContactLaw, contact_damping, contact_stiffness
 from cavity_env.physics.model import Model
 
@@ -61,13 +74,15 @@ class TopMode:
         return self.damping_rate / (2.0 * self.omega) if self.omega > 0 else math.inf
 
 
-def _edge_blocks(model: Model, coeff: float) -> sp.csr_matrix:
-    """Assemble ``sum_e coeff u u^T`` edge blocks at rest into a (3N, 3N) Laplacian-like matrix."""
+def _edge_blocks(model: Model, coeff: float | FloatArray) -> sp.csr_matrix:
+    """Assemble ``sum_e coeff_e u u^T`` edge blocks at rest into a (3N, 3N) Laplacian-like matrix
+    (``coeff``: one float, or one per edge)."""
     p = model.rest_positions.astype(np.float64)
     i, j = model.edges[:, 0], model.edges[:, 1]
     d = p[i] - p[j]
     u = d / np.linalg.norm(d, axis=1, keepdims=True)
-    blocks = coeff * np.einsum("ek,el->ekl", u, u)  # (E, 3, 3)
+    scale = coeff if isinstance(coeff, float) else np.asarray(coeff, dtype=np.float64)[:, None, None]
+    blocks = scale * np.einsum("ek,el->ekl", u, u)  # (E, 3, 3)
     rows, cols, vals = [], [], []
     kk, ll = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
     for a, b, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
@@ -76,6 +91,13 @@ def _edge_blocks(model: Model, coeff: float) -> sp.csr_matrix:
         vals.append((sign * blocks).ravel())
     n3 = 3 * model.n_vertices
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n3, n3))
+
+
+def _vertex_diag(value: float | FloatArray, n3: int) -> sp.csr_matrix:
+    """``value`` (one float, or one per vertex) on the diagonal of a (3N, 3N) matrix."""
+    if isinstance(value, float):
+        return value * sp.identity(n3, format="csr")
+    return sp.diags(np.repeat(np.asarray(value, dtype=np.float64), 3), format="csr")
 
 
 def reference_penetration(model: Model, max_penetration_m: float | None = None) -> float:
@@ -121,23 +143,28 @@ def _top_pair(a: sp.csr_matrix) -> tuple[float, NDArray[np.float64]]:
     return float(vals[0]), vecs[:, 0]
 
 
-def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
+def top_mode(model: Model, max_penetration_m: float | None = None, elastic_scale: float = 1.0) -> TopMode:
     """Highest mode of the model linearised at rest (free vertices only), contact included at the
-    reference penetration (:func:`reference_penetration`; ``max_penetration_m`` overrides it)."""
+    reference penetration (:func:`reference_penetration`; ``max_penetration_m`` overrides it).
+
+    ``elastic_scale`` multiplies the springs' and the volume term's stiffness (not the contact's): what
+    :func:`accepted_dt` uses to leave room for deformed states."""
     terms = model.terms
     n3 = 3 * model.n_vertices
     stiffness = sp.csr_matrix((n3, n3))
     damping = sp.csr_matrix((n3, n3))
     eye = sp.identity(n3, format="csr")
     if terms.surface_springs:
-        stiffness = stiffness + _edge_blocks(model, model.ks)
-        damping = damping + _edge_blocks(model, model.kd)
+        stiffness = stiffness + elastic_scale * _edge_blocks(model, model.edge_ks)
+        damping = damping + _edge_blocks(model, model.edge_kd)
     if terms.shape_springs:
         # The eq. 3 damping acts along dx only; taken as isotropic here (an upper bound on its rate).
-        stiffness = stiffness + model.ks_shape * eye
-        damping = damping + model.kd_shape * eye
+        # Shape-matched anchors: their stiffness at rest is k (I - P), P the rigid modes' projector in
+        # the k-weighted product, at most the fixed anchors' k I used here (an upper bound).
+        stiffness = stiffness + elastic_scale * _vertex_diag(model.vertex_ks_shape, n3)
+        damping = damping + _vertex_diag(model.vertex_kd_shape, n3)
     if terms.node_damping:
-        damping = damping + model.gamma * eye
+        damping = damping + _vertex_diag(model.vertex_gamma, n3)
     k_contact, c_contact = contact_coefficients(model, max_penetration_m)
     if model.has_contact:
         stiffness = stiffness + k_contact * eye
@@ -157,13 +184,78 @@ def top_mode(model: Model, max_penetration_m: float | None = None) -> TopMode:
 
         g = volume_gradient(model, model.rest_positions[None].astype(np.float64))[0].reshape(-1)[free]
         g = g * inv_sqrt_m
-        volume_gain = model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
+        volume_gain = elastic_scale * model.bulk_modulus_pa / model.target_volume * max(float(g @ g), 0.0)
     also: tuple[TopMode, ...] = ()
     if c_contact > 0.0:
         rate, psi = _top_pair(c)
         also = (TopMode(omega=math.sqrt(max(float(psi @ (a @ psi)) + volume_gain, 0.0)), damping_rate=rate),)
     lam = lam + volume_gain
     return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)), also=also)
+
+
+DEFORMED_MARGIN = 0.9
+"""Room kept for the stiffening of deformed states: :func:`accepted_dt` (what ``build_scene``
+accepts unless ``allow_unstable_dt``) is the stable step of the model whose elastic stiffness is
+``1 / DEFORMED_MARGIN^2`` times its rest value, i.e. whose elastic modes are ``1 / DEFORMED_MARGIN``
+times faster; contact stays at its reference penetration (already the deepest a scene allows). For a
+model without contact and without damping that is ``DEFORMED_MARGIN`` times the rest estimate. The
+shipped scenes use 0.13-0.81 of their rest estimates (the contact scenes 0.99, of an estimate whose
+elastic part is small), and at their largest deformations their limits stay above 0.99x the rest
+estimate (``tests/stability/test_deformed.py``). Not a guarantee for any deformation:
+:func:`stable_dt_at` checks a given state."""
+
+
+def accepted_dt(
+    model: Model, integrator: str, mode: TopMode | None = None, max_penetration_m: float | None = None
+) -> float:
+    """The largest step a scene may take on ``model``, s: :func:`stable_dt` with the elastic stiffness
+    raised by ``1 / DEFORMED_MARGIN^2`` (see there). ``mode``: the model's :func:`top_mode`, if known
+    (without contact the raised mode is then that one, faster; with contact it is solved again)."""
+    boost = 1.0 / DEFORMED_MARGIN**2
+    mode = top_mode(model, max_penetration_m) if mode is None else mode
+    if model.has_contact:
+        raised = top_mode(model, max_penetration_m, elastic_scale=boost)
+    else:
+        raised = TopMode(omega=mode.omega / DEFORMED_MARGIN, damping_rate=mode.damping_rate, also=mode.also)
+    rest = stable_dt(model, integrator, mode)
+    return min(stable_dt(model, integrator, raised), rest)
+
+
+def deformed_top_mode(model: Model, x: FloatArray, v: FloatArray | None = None) -> TopMode:
+    """Highest mode of the model linearised at the state ``x`` (N, 3) (velocities ``v``, default 0):
+    the top eigenpair of ``M^-1/2 K M^-1/2`` over the free vertices with ``K`` the symmetric part of
+    ``-df/dx`` (exact: stretched springs' transverse stiffness in, compressed ones' negative one too;
+    the volume term's rank-1 part included) and the damping rate of ``-df/dv`` on that mode.
+
+    Contact is not linearised here (use :func:`top_mode`'s reference penetration for it); the anchors'
+    own fit derivative is left out (the fixed-anchor blocks are an upper bound on it).
+    """
+    from cavity_env.physics.jacobians import force_jacobians
+
+    x64 = np.asarray(x, dtype=np.float64)
+    v64 = np.zeros_like(x64) if v is None else np.asarray(v, dtype=np.float64)
+    jac = force_jacobians(model, x64, v64)
+    stiffness = -0.5 * (jac.dfdx + jac.dfdx.T)
+    damping = -0.5 * (jac.dfdv + jac.dfdv.T)
+    free = np.repeat(~np.asarray(model.pinned), 3)
+    inv_sqrt_m = 1.0 / np.sqrt(np.repeat(model.mass.astype(np.float64), 3))[free]
+    scale = sp.diags(inv_sqrt_m)
+    a = sp.csr_matrix(scale @ stiffness[free][:, free] @ scale)
+    c = sp.csr_matrix(scale @ damping[free][:, free] @ scale)
+    if jac.low_rank is not None:
+        u, w = (arr[free] * inv_sqrt_m for arr in jac.low_rank)
+        dense = a.toarray() - 0.5 * (np.outer(u, w) + np.outer(w, u))
+        vals, vecs = np.linalg.eigh(dense)
+        lam, phi = float(vals[-1]), vecs[:, -1]
+    else:
+        lam, phi = _top_pair(a)
+    return TopMode(omega=math.sqrt(max(lam, 0.0)), damping_rate=float(phi @ (c @ phi)))
+
+
+def stable_dt_at(model: Model, integrator: str, x: FloatArray, v: FloatArray | None = None) -> float:
+    """Largest stable step of ``integrator`` for the model linearised at ``x`` (N, 3), s
+    (:func:`deformed_top_mode`; as :func:`stable_dt` otherwise)."""
+    return stable_dt(model, integrator, deformed_top_mode(model, x, v))
 
 
 def max_tool_speed(model: Model, dt_s: float) -> float:

@@ -39,3 +39,11 @@ CavityReach-Colon-v0:
 CavityReach-Balloon-v0:
   <<: *ppo-defaults
   n_timesteps: !!float 1e5
+
+CavityReach-StomachInclusion-v0:
+  <<: *ppo-defaults
+  n_timesteps: !!float 1e5
+
+CavityReach-StomachOnTable-v0:
+  <<: *ppo-defaults
+  n_timesteps: !!float 1e5

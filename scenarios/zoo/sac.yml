@@ -36,3 +36,9 @@ CavityReach-Colon-v0:
 
 CavityReach-Balloon-v0:
   <<: *sac-her-defaults
+
+CavityReach-StomachInclusion-v0:
+  <<: *sac-her-defaults
+
+CavityReach-StomachOnTable-v0:
+  <<: *sac-her-defaults

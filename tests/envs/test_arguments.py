@@ -17,7 +17,7 @@ def test_every_shipped_rl_scene_has_its_own_id_and_experiments_none() -> None:
     assert set(cavity_env.RL_SCENES) == {n for n, k in kinds.items() if k == "reach"}
     assert {n for n, k in kinds.items() if k == "experiment"} == {"press_sphere", "press_stomach"}
     for name in cavity_env.RL_SCENES:
-        env = gym.make(f"CavityReach-{name.capitalize()}-v0")
+        env = gym.make(cavity_env.REACH_IDS[name])
         assert env.unwrapped.task.scene.name == name  # type: ignore[attr-defined]
         assert env.spec is not None and env.spec.max_episode_steps == load_scene(name).episode.max_steps
     vec = gym.make_vec("CavityReach-Colon-v0", num_envs=2, vectorization_mode="vector_entry_point")
@@ -60,8 +60,9 @@ def test_reset_options_choose_sites_and_scale_the_material() -> None:
     assert env.batch.sites[0].tolist() == sites.tolist()
     env.reset(seed=0)
     soft_goal = np.abs(env.batch.desired[0]).max()
-    env.reset(seed=0, options={"material_scale": 4.0})
-    assert env.task.scene.material.ks == 4.0 * load_scene("sphere").material.ks
+    # 3x: at 4x the sphere's step is 0.94 of the stiffer model's estimate, past DEFORMED_MARGIN
+    env.reset(seed=0, options={"material_scale": 3.0})
+    assert env.task.scene.material.ks == 3.0 * load_scene("sphere").material.ks
     assert np.abs(env.batch.desired[0]).max() < 0.5 * soft_goal
     env.step(env.action_space.sample())
     env.reset(seed=0)

@@ -21,7 +21,7 @@ from cavity_env import zoo
 HAS_ZOO = importlib.util.find_spec("rl_zoo3") is not None
 needs_zoo = pytest.mark.skipif(not HAS_ZOO, reason="rl_zoo3 is not installed (extra 'zoo')")
 
-SCENE_IDS = ("CavityReach-v0", *(f"CavityReach-{s.capitalize()}-v0" for s in cavity_env.RL_SCENES))
+SCENE_IDS = ("CavityReach-v0", *cavity_env.REACH_IDS.values())
 """Every registered RL env id: each has an entry in each shipped file."""
 
 
