@@ -18,6 +18,10 @@ the end of the advance. Implicit Euler has no contact Jacobian and refuses model
 ``backend="numpy"`` runs the plain reference (:mod:`cavity_env.physics.forces` through a generic
 integrator); ``backend="numba"`` runs the fused fast kernel (:mod:`cavity_env.physics.kernels`), which
 implements the fixed-step explicit schemes; ``"auto"`` picks the kernel wherever it exists.
+``backend="torch"`` runs the same fixed-step schemes on torch tensors
+(:mod:`cavity_env.physics.torch_backend`, imported only then; install the ``torch`` extra) on the
+simulator's ``device``, converting the NumPy state in and out, so the envs run on it unchanged; its
+:meth:`Simulator.inspect` reads the NumPy reference.
 :func:`step` is the one-call form for scripts and tests.
 """
 
@@ -45,7 +49,7 @@ from cavity_env.physics.model import Model, State
 if TYPE_CHECKING:
     from cavity_env.physics.kernels import Prepared
 
-BACKENDS = ("auto", "numpy", "numba")
+BACKENDS = ("auto", "numpy", "numba", "torch")
 
 
 def model_dynamics(
@@ -89,7 +93,7 @@ def model_dynamics(
 
 
 def resolve_backend(integrator: str, backend: str) -> str:
-    """The backend that will actually run ``integrator`` ("numpy" or "numba")."""
+    """The backend that will actually run ``integrator`` ("numpy", "numba" or "torch")."""
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not one of {list(BACKENDS)}")
     if integrator not in INTEGRATORS:
@@ -97,6 +101,11 @@ def resolve_backend(integrator: str, backend: str) -> str:
     has_kernel = INTEGRATORS[integrator].kernel
     if backend == "numba" and not has_kernel:
         raise ValueError(f"integrator {integrator!r} has no fast kernel; use backend='numpy' or 'auto'")
+    if backend == "torch" and not has_kernel:
+        raise ValueError(
+            f"integrator {integrator!r} has no torch path (the torch backend runs the fixed-step explicit"
+            " schemes: explicit_euler, semi_implicit_euler, rk4); use backend='numpy' or 'auto'"
+        )
     if backend == "auto":
         return "numba" if has_kernel else "numpy"
     return backend
@@ -134,6 +143,8 @@ class Simulator:
     ``options``, or an integrator instance from :func:`make_integrator` (which runs on the NumPy
     backend and keeps its own memory across calls, e.g. the adaptive step size and its statistics). A
     named integrator starts afresh in every :meth:`advance`: control periods are independent calls.
+    ``device`` ("cpu", "cuda", "cuda:1", ...; None: the CPU) is where ``backend="torch"`` computes;
+    other backends refuse it.
     """
 
     def __init__(
@@ -146,6 +157,7 @@ class Simulator:
         backend: str = "auto",
         options: dict[str, Any] | None = None,
         limits: GuardLimits = DEFAULT_LIMITS,
+        device: str | None = None,
     ) -> None:
         if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
             raise ValueError(f"substeps: {substeps!r} must be an int >= 1")
@@ -164,6 +176,10 @@ class Simulator:
         else:
             if self.options:
                 raise ValueError("options: pass them to make_integrator when giving an integrator instance")
+            if backend == "torch":
+                raise ValueError(
+                    "backend='torch' runs registry integrators by name, not an integrator instance"
+                )
             self.backend = "numpy"
             self.integrator_name = getattr(integrator, "name", type(integrator).__name__)
             self._instance = integrator
@@ -172,8 +188,14 @@ class Simulator:
                 f"integrator {self.integrator_name!r} has no contact Jacobian: a model with tools or planes"
                 " needs an explicit integrator (rk4, semi_implicit_euler, explicit_euler, adaptive_rk)"
             )
-        self._inspect_backend = "numpy" if backend == "numpy" else "auto"
+        if device is not None and self.backend != "torch":
+            raise ValueError(
+                f"device: {device!r} is for backend='torch' (this simulator runs {self.backend!r})"
+            )
+        self.device = device
+        self._inspect_backend = "numpy" if backend in ("numpy", "torch") else "auto"
         self._prepared: Prepared | None = None
+        self._torch_model: Any = None
         self._pattern: Any = None
         # Only implicit Euler linearises; an instance of it is recognised by its class.
         self._linearizes = self.integrator_name in ("implicit_euler", "ImplicitEuler")
@@ -195,6 +217,44 @@ class Simulator:
 
             self._prepared = kernels.Prepared(self.model)
         return self._prepared
+
+    @property
+    def torch_model(self) -> Any:
+        """The model as tensors on ``device`` (:class:`~cavity_env.physics.torch_backend.TorchModel`;
+        backend "torch" only, built on first use and kept)."""
+        if self.backend != "torch":
+            raise ValueError(f"torch_model: this simulator runs backend {self.backend!r}, not 'torch'")
+        if self._torch_model is None:
+            from cavity_env.physics.torch_backend import TorchModel
+
+            self._torch_model = TorchModel.from_model(self.model, self.device)
+        return self._torch_model
+
+    def _advance_torch(
+        self, x: FloatArray, v: FloatArray, f: FloatArray | None, tips: Any, tool_v: Any, n: int
+    ) -> State:
+        import torch
+
+        from cavity_env.physics.torch_backend import advance
+
+        tm = self.torch_model
+
+        def tensor(a: Any) -> Any:
+            return None if a is None else torch.tensor(a, device=tm.device)
+
+        with torch.no_grad():
+            xt, vt = advance(
+                tm,
+                tensor(x),
+                tensor(v),
+                self.dt_s,
+                n,
+                self.integrator_name,
+                tensor(f),
+                tensor(tips),
+                tensor(tool_v),
+            )
+        return State(x=xt.cpu().numpy(), v=vt.cpu().numpy())
 
     @property
     def jacobian_pattern(self) -> Any:
@@ -240,6 +300,8 @@ class Simulator:
                 tool_velocity=tool_v,
             )
             return State(x=x, v=v)
+        if self.backend == "torch":
+            return self._advance_torch(x, v, f, tips, tool_v, n)
         integrate = self._instance or make_integrator(self.integrator_name, **self.options)
         dyn = model_dynamics(
             self.model,
@@ -283,6 +345,15 @@ class Simulator:
             from cavity_env.physics import kernels
 
             return kernels.sense(self.prepared, x, v, tips, tool_v)
+        if self.backend == "torch":
+            import torch
+
+            from cavity_env.physics.torch_backend import sense
+
+            tm = self.torch_model
+            with torch.no_grad():
+                out = sense(tm, *(torch.tensor(a, device=tm.device) for a in (x, v, tips, tool_v)))
+            return ToolContact(*(a.cpu().numpy() for a in out))
         return tool_contact(self.model.contact_topology, tools, x, v, tips, tool_v)
 
     def inspect(self, state: State) -> Inspection:

@@ -105,7 +105,7 @@ class SimulationSpec:
     integrator: IntegratorName = spec("rk4", doc="Time integrator (rk4 is the paper's); see preset.")
     dt_s: float = spec(5e-4, doc="Physics step.", unit="s", gt=0.0, le=0.1)
     substeps: int = spec(20, doc="Physics steps per control period (env step).", ge=1, le=100_000)
-    backend: Literal["auto", "numpy", "numba"] = spec("auto", doc="Force/integrator implementation.")
+    backend: Literal["auto", "numpy", "numba", "torch"] = spec("auto", doc="Force/integrator implementation.")
     dtype: Literal["float64", "float32"] = spec("float64", doc="Floating-point precision.")
     allow_unstable_dt: bool = spec(
         False, doc="Accept a dt_s beyond the integrator's stable-step estimate (else build_scene refuses it)."
