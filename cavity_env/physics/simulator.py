@@ -233,11 +233,10 @@ class Simulator:
     def _advance_torch(
         self, x: FloatArray, v: FloatArray, f: FloatArray | None, tips: Any, tool_v: Any, n: int
     ) -> State:
+        tm = self.torch_model  # first: without torch, its import says which extra to install
         import torch
 
         from cavity_env.physics.torch_backend import advance
-
-        tm = self.torch_model
 
         def tensor(a: Any) -> Any:
             return None if a is None else torch.tensor(a, device=tm.device)
@@ -346,14 +345,14 @@ class Simulator:
 
             return kernels.sense(self.prepared, x, v, tips, tool_v)
         if self.backend == "torch":
+            tm = self.torch_model
             import torch
 
             from cavity_env.physics.torch_backend import sense
 
-            tm = self.torch_model
             with torch.no_grad():
-                out = sense(tm, *(torch.tensor(a, device=tm.device) for a in (x, v, tips, tool_v)))
-            return ToolContact(*(a.cpu().numpy() for a in out))
+                sensed = sense(tm, *(torch.tensor(a, device=tm.device) for a in (x, v, tips, tool_v)))
+            return ToolContact(*(a.cpu().numpy() for a in sensed))
         return tool_contact(self.model.contact_topology, tools, x, v, tips, tool_v)
 
     def inspect(self, state: State) -> Inspection:

@@ -15,6 +15,14 @@ in float64 and differentiable by autograd. Importing this package imports torch 
 ``Simulator(model, ..., backend="torch")`` runs the envs on this backend unchanged (NumPy in and out).
 """
 
+try:
+    import torch  # noqa: F401
+except ImportError as err:  # torch is an optional extra
+    raise ImportError(
+        "the torch backend needs torch, which cavity-env does not install by default:"
+        ' pip install "cavity-env[torch]"'
+    ) from err
+
 from cavity_env.physics.torch_backend.contact import TorchToolContact, plane_contact, tool_contact
 from cavity_env.physics.torch_backend.forces import acceleration, enclosed_volume, total_force
 from cavity_env.physics.torch_backend.model import PARAMETERS, TorchModel, resolve_device, torch_dtype

@@ -294,7 +294,9 @@ def tool_contact(c: TorchContact, x: Tensor, v: Tensor, tips: Tensor, tool_v: Te
         mask=face_points.mask & ~torch.any(edge_pieces.mask[..., c.face_edges], dim=-1)
     )
     vertex_points = _vertices(op, c, face_pieces.mask, edge_pieces.mask)
-    total = sum(torch.where(p.mask, p.stretch, 0.0).sum(-1) for p in (face_pieces, edge_pieces))
+    total = torch.where(face_pieces.mask, face_pieces.stretch, 0.0).sum(-1) + torch.where(
+        edge_pieces.mask, edge_pieces.stretch, 0.0
+    ).sum(-1)
     one = torch.ones((), dtype=F64, device=x.device)
     found = (face_points, face_pieces, edge_points, edge_pieces, vertex_points)
     weights = (

@@ -237,7 +237,7 @@ class TorchModel:
                 f"TorchModel.replace: unknown parameter(s) {unknown}; allowed: {list(PARAMETERS)}"
             )
         sizes = {"ks": self.n_edges, "kd": self.n_edges}
-        changes = {}
+        changes: dict[str, Any] = {}
         for name, value in params.items():
             t = torch.as_tensor(value, dtype=self.dtype, device=self.device)
             allowed = ((), (sizes.get(name, self.n_vertices),)) if name != "bulk_modulus_pa" else ((),)
