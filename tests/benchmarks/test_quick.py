@@ -54,6 +54,19 @@ def test_physics_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert all(float(r["best_us_per_step"]) > 0 for r in rows if not r["note"].startswith("not timed"))
 
 
+def test_physics_device_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The torch backend beside the kernel on the CPU; the gradient rollout with and without checkpoints."""
+    pytest.importorskip("torch")
+    from benchmarks.physics.device import main
+
+    out = _quick(main, tmp_path, "--device", "cpu")
+    rows = _csv(out / "physics_device.csv")
+    assert {r["backend"] for r in rows} == {"numba", "torch"}
+    assert all(float(r["env_substeps_per_s"]) > 0 for r in rows)
+    md = (out / "physics_device.md").read_text()
+    assert "## Gradients" in md and "not measured here" in md
+
+
 @pytest.mark.slow  # 9-21 s: SubprocVecEnv's two workers each import SB3 and torch
 def test_envs_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """Every configuration (single, SB3's two, native and its variants), the ceiling and the profile."""
@@ -146,6 +159,7 @@ def test_quick_refuses_committed_results(tmp_path: Path) -> None:
 
 ENTRY_POINTS = (
     "benchmarks.physics",
+    "benchmarks.physics.device",
     "benchmarks.envs",
     "benchmarks.envs.overhead",
     "benchmarks.tradeoff",

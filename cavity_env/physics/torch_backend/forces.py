@@ -48,18 +48,27 @@ def _unit_or_zero(d: Tensor, length: Tensor, defined: Tensor) -> Tensor:
     return torch.where(defined[..., None], d / torch.where(defined, length, 1.0)[..., None], 0.0)
 
 
+def take(x: Tensor, index: Tensor) -> Tensor:
+    """``x[:, index]`` for a 1-D index: (B, N, 3) -> (B, K, 3).
+
+    Why not ``x[:, index]``: torch's advanced indexing on a non-leading axis was 3x slower than
+    ``index_select`` on the CPU at B = 256 (and 100x at B = 16 with two threads on a loaded machine).
+    """
+    return torch.index_select(x, 1, index)
+
+
 def scatter_edges(tm: TorchModel, per_edge: Tensor) -> Tensor:
     """+f on each edge's first vertex, -f on its second: (B, E, 3) -> (B, N, 3)."""
     out = per_edge.new_zeros((per_edge.shape[0], tm.n_vertices, 3))
-    out = out.index_add(1, tm.edges[:, 0], per_edge)
-    return out.index_add(1, tm.edges[:, 1], -per_edge)
+    out = out.index_add(1, tm.edge_i, per_edge)
+    return out.index_add(1, tm.edge_j, -per_edge)
 
 
 def surface_spring_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     """Damped edge springs, eq. 2: ``g1 = -[ks (|dx| - r) + kd (dv . dx/|dx|)] dx/|dx|``, ``g2 = -g1``."""
-    i, j = tm.edges[:, 0], tm.edges[:, 1]
-    dx = x[:, i] - x[:, j]
-    dv = v[:, i] - v[:, j]
+    i, j = tm.edge_i, tm.edge_j
+    dx = take(x, i) - take(x, j)
+    dv = take(v, i) - take(v, j)
     length = safe_norm(dx)
     u = _unit_or_zero(dx, length, length > 0)
     rate = (dv * u).sum(-1)
@@ -105,16 +114,16 @@ def cross(a: Tensor, b: Tensor) -> Tensor:
 
 def enclosed_volume(tm: TorchModel, x: Tensor) -> Tensor:
     """Signed enclosed volume by the divergence theorem, (B,), m^3."""
-    a, b, c = (x[:, tm.faces[:, k]] for k in range(3))
+    a, b, c = (take(x, tm.corners[k]) for k in range(3))
     return (a * cross(b, c)).sum(-1).sum(-1) / 6.0
 
 
 def volume_gradient(tm: TorchModel, x: Tensor) -> Tensor:
     """dV/dx, (B, N, 3), m^2: each face adds ``x_b x x_c / 6`` to corner a (cyclic)."""
-    a, b, c = (x[:, tm.faces[:, k]] for k in range(3))
+    a, b, c = (take(x, tm.corners[k]) for k in range(3))
     out = x.new_zeros(x.shape)
     for corner, (p, q) in enumerate(((b, c), (c, a), (a, b))):
-        out = out.index_add(1, tm.faces[:, corner], cross(p, q) / 6.0)
+        out = out.index_add(1, tm.corners[corner], cross(p, q) / 6.0)
     return out
 
 

@@ -170,6 +170,12 @@ class TorchModel:
     """(E,), m."""
     faces: Tensor
     """(F, 3) int64."""
+    edge_i: Tensor
+    """(E,) int64, contiguous: the first vertex of each edge."""
+    edge_j: Tensor
+    """(E,) int64, contiguous: the second vertex."""
+    corners: tuple[Tensor, Tensor, Tensor]
+    """The faces' first, second and third vertices, (F,) int64 each, contiguous."""
     mass: Tensor
     """(N,), kg."""
     inv_mass: Tensor
@@ -219,6 +225,13 @@ class TorchModel:
             edges=torch.tensor(model.edges, device=dev),
             rest_length=floats(model.rest_length),
             faces=torch.tensor(model.faces, device=dev),
+            edge_i=torch.tensor(model.edges[:, 0], device=dev),
+            edge_j=torch.tensor(model.edges[:, 1], device=dev),
+            corners=(
+                torch.tensor(model.faces[:, 0], device=dev),
+                torch.tensor(model.faces[:, 1], device=dev),
+                torch.tensor(model.faces[:, 2], device=dev),
+            ),
             mass=floats(model.mass),
             inv_mass=floats(model.inv_mass),
             gravity=floats(model.gravity),
