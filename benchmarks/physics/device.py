@@ -116,6 +116,7 @@ def measure(grid: Grid, device: str, dtype: str) -> list[Row]:
             if batch <= grid.max_torch_batch[sub]:
                 runners.append(("torch", device, _torch_runner(sub, batch, device, dtype)))
             for backend, dev, run in runners:
+                run(1)  # untimed: compiles the kernel's layout for this batch (numba caches it)
                 timing = sized_best_of(run, grid.budget_s, grid.repeats, slow_call_s=30.0, max_units=4096)
                 steps = max(1, round(grid.budget_s / max(timing.best_s, 1e-12)))
                 rows.append(Row(backend, dev, dtype, model.n_vertices, batch, steps, timing.best_s))

@@ -25,12 +25,20 @@ except ImportError as err:  # torch is an optional extra
 
 from cavity_env.physics.torch_backend.contact import TorchToolContact, plane_contact, tool_contact
 from cavity_env.physics.torch_backend.forces import acceleration, enclosed_volume, total_force
+from cavity_env.physics.torch_backend.identify import (
+    Experiment,
+    Identified,
+    identify_material,
+    press_release_experiment,
+)
 from cavity_env.physics.torch_backend.model import PARAMETERS, TorchModel, resolve_device, torch_dtype
 from cavity_env.physics.torch_backend.simulate import STEPPERS, Rollout, advance, dynamics, rollout, sense
 
 __all__ = [
     "PARAMETERS",
     "STEPPERS",
+    "Experiment",
+    "Identified",
     "Rollout",
     "TorchModel",
     "TorchToolContact",
@@ -38,7 +46,9 @@ __all__ = [
     "advance",
     "dynamics",
     "enclosed_volume",
+    "identify_material",
     "plane_contact",
+    "press_release_experiment",
     "resolve_device",
     "rollout",
     "sense",
