@@ -278,8 +278,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         f"RK4 at dt = {DT * 1e3:g} ms, {args.dtype}, no contact; one env-substep = one step of one"
         " environment; best of repeats. The numba kernel always runs on the CPU; torch on the device"
-        " named. Batches the torch backend was not timed at are marked (a shortened range on a slow"
-        " device).",
+        ' named. Batches the torch backend was not timed at are marked "not timed": this run timed it up'
+        f" to B = {grid.max_torch_batch[2]:,} at 162 vertices and B = {grid.max_torch_batch.get(3, 0):,}"
+        " at 642"
+        " (`--max-torch-batch`; on a CPU the larger batches take tens of seconds per step and add nothing"
+        " the trend does not show).",
         "",
         target,
         "",
