@@ -144,6 +144,15 @@ def test_agents_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert "| expert |" in (out / "agents.md").read_text()
 
 
+def test_planner_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The gradient planner and the least-squares expert plan and hold two episodes each."""
+    pytest.importorskip("torch")
+    from benchmarks.agents.planner import main
+
+    md = (_quick(main, tmp_path) / "planner.md").read_text()
+    assert "| expert (least squares) |" in md and "| gradient (L-BFGS-B, torch) |" in md
+
+
 def test_quick_refuses_committed_results(tmp_path: Path) -> None:
     """--quick into a committed results folder is an error; elsewhere it writes where it is told."""
     import argparse
@@ -165,6 +174,7 @@ ENTRY_POINTS = (
     "benchmarks.tradeoff",
     "benchmarks.paper",
     "benchmarks.agents.run_benchmark",
+    "benchmarks.agents.planner",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
 )
