@@ -6,8 +6,9 @@ and decodes the probe sites the same way; where the expert linearises the settle
 differences and corrects it by shooting, this planner minimises the settled marker error directly:
 the gradient of ``|achieved(settle(a)) - desired|^2`` with respect to the action ``a`` comes by
 autograd through every RK4 step of the settling (:func:`cavity_env.physics.torch_backend.advance`),
-and L-BFGS-B keeps ``a`` in the action box [-1, 1]. The env's action -> force map is repeated here on
-tensors (push-only normal, friction disk), as it must be differentiable.
+and L-BFGS-B keeps ``a`` in the action box ([0, 1] for a push's normal component, [-1, 1] else).
+The env's action -> force map is repeated here on tensors (push-only normal, friction disk), as it
+must be differentiable.
 """
 
 from __future__ import annotations
@@ -115,14 +116,26 @@ class GradientPlanner:
         start = np.zeros(task.action_dim)
         start[0 :: task.components] = 0.5
         stop = (self.tolerance_m / task.length_scale_m) ** 2 * m
+        # A push's normal component acts only above 0 (the map clips it): its box is [0, 1], as in the
+        # expert's solve. Over [-1, 0] its gradient is exactly zero, and a first step that lands there
+        # stalls the fit at a dead point (measured: seed 3 of the benchmark, 1.1 mm, before this bound).
+        bounds = [(-1.0, 1.0)] * task.action_dim
+        if task.scene.probes.mode == "push":
+            for k in range(task.n_probes):
+                bounds[k * task.components] = (0.0, 1.0)
+
+        def done(intermediate_result: Any) -> None:
+            if intermediate_result.fun < stop:
+                raise StopIteration  # scipy ends the fit and returns this iterate
+
         fit = minimize(
             value_and_grad,
             start,
             jac=True,
             method="L-BFGS-B",
-            bounds=[(-1.0, 1.0)] * task.action_dim,
+            bounds=bounds,
             options={"maxfun": self.max_evaluations, "ftol": 1e-12, "gtol": 1e-12},
-            callback=lambda intermediate_result: bool(intermediate_result.fun < stop),
+            callback=done,
         )
         action = np.asarray(fit.x, dtype=np.float64)
         return GradientPlan(action, sites, error_m(float(fit.fun)), evaluations)
