@@ -15,17 +15,20 @@ Broad phase, in two levels, both conservative (a feature within ``r`` of the sha
 the result is the reference's, summed in another order:
 
 - *A cached list per tool* (rebuilt rarely). At a reference state ``x_ref`` with the tip at ``p_ref``
-  it keeps the faces whose bounding sphere (centroid ``c_f``, radius ``rho_f`` = farthest vertex) lies
-  within ``r + margin`` of the shaft, with their edges and vertices. While every vertex is within
-  ``D`` of ``x_ref`` and the tip within ``d`` of ``p_ref`` with ``D + d <= margin``, a face within
-  ``r`` of the shaft now was within ``r + rho_f + D + d`` of it then (move each point of the face and
-  of the shaft back), so it is on the list. One pass over the vertices per call measures ``D`` (shared
-  by the tools); a call that finds a tool's bound broken rebuilds every tool's list from the current
-  state (passes over all faces, edges and vertices). Margin: :data:`CACHE_MARGIN` of the tool radius
-  plus the mean face radius. The rebuild also keeps the tool's *clearance*, the least
-  ``|c_f - shaft| - r - rho_f`` (at most the margin): while ``D + d`` is below it no face can be within
-  ``r``, and the tool is skipped outright. Inside the fused kernel's stages a list lasts for many
-  stages; a fresh scratch or another environment's state simply rebuilds.
+  it keeps the faces whose exact distance to the shaft (:func:`_shaft_triangle2`) is within
+  ``r + margin``, the edges of those faces within ``r + margin`` themselves, and every vertex of those
+  faces. While every vertex is within ``D`` of ``x_ref`` and the tip within ``d`` of ``p_ref`` with
+  ``D + d <= margin``, a feature within ``r`` of the shaft now was within ``r + D + d`` of it then
+  (move each point of the feature and of the shaft back: a point of a face or an edge moves at most as
+  far as its farthest vertex), so it is on the list. A bounding-sphere test (centroid ``c_f``, radius
+  ``rho_f`` = farthest vertex) spares the exact distance for faces far away. One pass over the
+  vertices per call measures ``D`` (shared by the tools); a call that finds a tool's bound broken
+  rebuilds every tool's list from the current state (passes over all faces, edges and vertices).
+  Margin: :data:`CACHE_MARGIN` of the tool radius plus the mean face radius. The rebuild also keeps
+  the tool's *clearance*, the least face distance minus ``r`` (at most the margin): every edge and
+  vertex lies on a face, so while ``D + d`` is below it nothing can be within ``r``, and the tool is
+  skipped outright. Inside the fused kernel's stages a list lasts for many stages; a fresh scratch or
+  another environment's state simply rebuilds.
 - *Cheap tests per listed feature* on the current state: a face passes when its current centroid is
   within ``r + rho_f + 2 D`` of the shaft (``rho_f`` from the reference state grows by at most ``2 D``)
   and the shaft comes within ``r`` of its plane (unnormalised normal: no root, no division) and, for a
@@ -352,6 +355,91 @@ def _over(x0, x1, x2, nrm, nn, q):  # type: ignore[no-untyped-def]
     return not (_outside(x0, x1, nrm, nn, q) or _outside(x1, x2, nrm, nn, q) or _outside(x2, x0, nrm, nn, q))
 
 
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _point_segment2(q, xa, xb):  # type: ignore[no-untyped-def]
+    """Squared distance from the point ``q`` to the segment ``xa -> xb``."""
+    ed = _sub(xb, xa)
+    ee = _dot(ed, ed)
+    u = min(max(_dot(_sub(q, xa), ed) / ee, 0.0), 1.0) if ee > 0.0 else 0.0
+    d = _sub(q, _add(xa, _scale(u, ed)))
+    return _dot(d, d)
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _shaft_segment2(p0, a, length, xa, xb):  # type: ignore[no-untyped-def]
+    """Squared distance between the shaft ``p0 + [0, length] a`` (unit ``a``) and the segment
+    ``xa -> xb``: the closest pair of Ericson (2005, 5.1.9), and never more than the four end-to-segment
+    distances (the closest pair's formula is ill-conditioned for near-parallel segments, where an end
+    attains the minimum to within the sine of their angle)."""
+    pf = _add(p0, _scale(length, a))
+    best = min(
+        _point_segment2(p0, xa, xb),
+        _point_segment2(pf, xa, xb),
+        _to_shaft2(xa, p0, a, length),
+        _to_shaft2(xb, p0, a, length),
+    )
+    ed = _sub(xb, xa)
+    ee = _dot(ed, ed)
+    if length > 0.0 and ee > 0.0:
+        rel = _sub(p0, xa)
+        bb, cc, ff = _dot(a, ed), _dot(a, rel), _dot(ed, rel)
+        denom = ee - bb * bb  # |a|^2 |ed|^2 - (a . ed)^2 with |a| = 1
+        if denom > 0.0:
+            sig = min(max((bb * ff - cc * ee) / denom, 0.0), length)
+            u = (bb * sig + ff) / ee
+            if u < 0.0:
+                sig, u = min(max(-cc, 0.0), length), 0.0
+            elif u > 1.0:
+                sig, u = min(max(bb - cc, 0.0), length), 1.0
+            d = _sub(_add(p0, _scale(sig, a)), _add(xa, _scale(u, ed)))
+            best = min(best, _dot(d, d))
+    return best
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _in_prism(x0, x1, x2, nrm, q):  # type: ignore[no-untyped-def]
+    """Whether ``q`` projects into the closed triangle ``x0 x1 x2`` (unnormalised normal ``nrm``)."""
+    return (
+        _dot(nrm, _cross(_sub(x1, x0), _sub(q, x0))) >= 0.0
+        and _dot(nrm, _cross(_sub(x2, x1), _sub(q, x1))) >= 0.0
+        and _dot(nrm, _cross(_sub(x0, x2), _sub(q, x2))) >= 0.0
+    )
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _shaft_triangle2(p0, a, length, x0, x1, x2):  # type: ignore[no-untyped-def]
+    """Squared distance between the shaft ``p0 + [0, length] a`` and the triangle ``x0 x1 x2``.
+
+    Zero if the shaft pierces it; else the least of its edges' distances to the shaft and each shaft
+    end's distance to its plane where the end projects into it (a closest pair not on an edge has a
+    shaft end over the face). Round-off in the prism test can only pick a plane distance within
+    round-off of the edge distance it replaces.
+    """
+    best = min(
+        _shaft_segment2(p0, a, length, x0, x1),
+        _shaft_segment2(p0, a, length, x1, x2),
+        _shaft_segment2(p0, a, length, x2, x0),
+    )
+    nrm = _cross(_sub(x1, x0), _sub(x2, x0))
+    nn = _dot(nrm, nrm)
+    if nn > 0.0:
+        c0 = _dot(_sub(p0, x0), nrm)
+        if _in_prism(x0, x1, x2, nrm, p0):
+            best = min(best, c0 * c0 / nn)
+        if length > 0.0:
+            pf = _add(p0, _scale(length, a))
+            cf = _dot(_sub(pf, x0), nrm)
+            if _in_prism(x0, x1, x2, nrm, pf):
+                best = min(best, cf * cf / nn)
+            if (
+                c0 * cf <= 0.0
+                and c0 != cf
+                and _in_prism(x0, x1, x2, nrm, _add(p0, _scale(length * c0 / (c0 - cf), a)))
+            ):
+                best = 0.0
+    return best
+
+
 @nb.njit(**OPTIONS)  # type: ignore[misc]
 def _rebuild(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
     """Every tool's cached lists from the current state ``x`` and tips (see the module docstring)."""
@@ -383,27 +471,33 @@ def _rebuild(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
         r, length = np.float64(radius[t]), np.float64(length_t[t])
         p0, a = _row(tip, t), _row(axis, t)
         margin = CACHE_MARGIN * (r + mean_radius)
+        reach = (r + margin) * (1.0 + SLACK)
         clear = margin
         n_f = 0
         for f in range(faces.shape[0]):
-            c = _scale(
-                1.0 / 3.0, _add(_add(_row(x, faces[f, 0]), _row(x, faces[f, 1])), _row(x, faces[f, 2]))
-            )
-            reach = (r + f_radius[f] + margin) * (1.0 + SLACK)
-            dist2 = _to_shaft2(c, p0, a, length)
+            x0, x1, x2 = _row(x, faces[f, 0]), _row(x, faces[f, 1]), _row(x, faces[f, 2])
+            c = _scale(1.0 / 3.0, _add(_add(x0, x1), x2))
+            sphere = (r + f_radius[f] + margin) * (1.0 + SLACK)
+            if _to_shaft2(c, p0, a, length) > sphere * sphere:  # its bounding sphere is out of reach
+                continue
+            dist2 = _shaft_triangle2(p0, a, length, x0, x1, x2)
             if dist2 <= reach * reach:
-                clear = min(clear, (np.sqrt(dist2) - r - f_radius[f]) * (1.0 - SLACK) - SLACK * reach)
+                clear = min(clear, (np.sqrt(dist2) - r) * (1.0 - SLACK) - SLACK * reach)
                 list_f[t, n_f] = f
                 n_f += 1
                 fstamp[f, SEEN] = stamp
                 for k in range(3):
                     vstamp[faces[f, k]] = stamp
                     estamp[face_edges[f, k], SEEN] = stamp
+        # The edges of listed faces that are themselves within reach, and every vertex of a listed face
+        # (the per-stage screens of faces and edges read their vertices' distances).
         n_e = n_v = 0
         for e in range(edges.shape[0]):
             if estamp[e, SEEN] == stamp:
-                list_e[t, n_e] = e
-                n_e += 1
+                xi, xj = _row(x, edges[e, 0]), _row(x, edges[e, 1])
+                if _shaft_segment2(p0, a, length, xi, xj) <= reach * reach:
+                    list_e[t, n_e] = e
+                    n_e += 1
         for i in range(x.shape[0]):
             if vstamp[i] == stamp:
                 list_v[t, n_v] = i
@@ -416,6 +510,13 @@ def _rebuild(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _disp2(x, x_ref, i):  # type: ignore[no-untyped-def]
+    """Squared displacement of vertex i from the reference state."""
+    d = _sub(_row(x, i), _row(x_ref, i))
+    return _dot(d, d)
+
+
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
 def _refresh(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
     """The largest vertex displacement ``D`` from the cache's reference state (0 after a rebuild), with
     the lists rebuilt first wherever a tool's bound ``D + d <= margin`` is broken or was never set."""
@@ -423,11 +524,17 @@ def _refresh(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
     if n_tools > scratch[T_CACHE].shape[0]:
         raise ValueError("tool_contact_env: more tools than the scratch caches (make_scratch n_tools)")
     x_ref, cache = scratch[X_REF], scratch[T_CACHE]
-    d2 = 0.0
-    for i in range(x.shape[0]):
-        d = _sub(_row(x, i), _row(x_ref, i))
-        d2 = max(d2, _dot(d, d))
-    disp = np.sqrt(d2)
+    # Four running maxima: one chain would wait on each max's latency (~3x slower, measured).
+    n = x.shape[0]
+    m0 = m1 = m2 = m3 = 0.0
+    for i in range(0, n - 3, 4):
+        m0 = max(m0, _disp2(x, x_ref, i))
+        m1 = max(m1, _disp2(x, x_ref, i + 1))
+        m2 = max(m2, _disp2(x, x_ref, i + 2))
+        m3 = max(m3, _disp2(x, x_ref, i + 3))
+    for i in range(n - n % 4, n):
+        m0 = max(m0, _disp2(x, x_ref, i))
+    disp = np.sqrt(max(max(m0, m1), max(m2, m3)))
     ok = True
     for t in range(n_tools):
         dt = _sub(_row(tip, t), (cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2]))
@@ -693,18 +800,23 @@ def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_
 def plane_contact_env(x, v, point, normal, law, out_f):  # type: ignore[no-untyped-def]
     """One environment: add vertex-plane contact forces of planes (P, 3) into ``out_f`` (N, 3)."""
     for i in range(x.shape[0]):
-        xi, vi = _row(x, i), _row(v, i)
+        xi = _row(x, i)
         acc = (0.0, 0.0, 0.0)
+        touched = False
         for p in range(point.shape[0]):
             n = _row(normal, p)
             delta = -_dot(_sub(xi, _row(point, p)), n)
-            rate = -_dot(vi, n)
-            fn = hunt_crossley(law, delta, rate) if delta > 0.0 else 0.0
-            vt = _sub(vi, _scale(_dot(vi, n), n))
-            scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])
-            acc = _add(acc, _add(_scale(fn, n), _scale(-scale, vt)))
-        for k in range(3):
-            out_f[i, k] += acc[k]
+            if delta > 0.0:  # a plane clear of the vertex adds exactly zero: skipped (most vertices)
+                vi = _row(v, i)
+                rate = -_dot(vi, n)
+                fn = hunt_crossley(law, delta, rate)
+                vt = _sub(vi, _scale(_dot(vi, n), n))
+                scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])
+                acc = _add(acc, _add(_scale(fn, n), _scale(-scale, vt)))
+                touched = True
+        if touched:
+            for k in range(3):
+                out_f[i, k] += acc[k]
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
