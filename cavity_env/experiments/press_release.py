@@ -1,7 +1,10 @@
 """The paper's experiment: press a supported cavity over a patch for ``press_s``, release, watch it recover.
 
 Both models run on the same scene: ``"shape_preserving"`` (the scene's terms with the eq. 3 springs on)
-and ``"plain"`` (the same terms with them off). :func:`run_press_release` returns their time series
+and ``"plain"`` (the same terms with them off). With ``support=True`` both also rest on a static support
+plane under the pinned cap (:func:`support_plane`), so a model pressed through its own base piles
+against the support instead of passing through it; off by default (the paper has no contact).
+:func:`run_press_release` returns their time series
 (:class:`Trace`) and summary figures (:class:`Summary`). Pure computation: no plotting, no files;
 progress goes through an optional ``log`` callback.
 """
@@ -32,8 +35,10 @@ from cavity_env.physics import (
     shape_error,
     volume_ratio,
 )
+from cavity_env.physics.contact import ContactLaw, Planes
 from cavity_env.physics.integrators import Integrator, make_integrator
 from cavity_env.physics.simulator import resolve_backend
+from cavity_env.physics.stable_step import stable_dt
 from cavity_env.scene import BuiltScene, Scene, SceneError, build_scene, load_scene
 
 Log = Callable[[str], None]
@@ -48,8 +53,31 @@ def _backend(requested: str, integrator: str) -> str:
     return resolve_backend(integrator, requested)
 
 
-def press_setup(built: BuiltScene, backend: str | None = None) -> PressSetup:
-    """The run set-up of a built scene with a ``[press]`` table."""
+SUPPORT_LAW = ContactLaw(2e3, exponent=1.5, damping=1.0)
+"""The support's contact law: about 0.05 N per vertex at 0.85 mm, frictionless (a wet tissue bed)."""
+
+
+def support_plane(built: BuiltScene) -> Planes:
+    """A static half-space under the pinned cap: through its outermost vertex along ``[support]
+    direction``, its normal pointing back into the body. Needs ``[support] pin = "cap"``."""
+    scene = built.scene
+    if scene.support.pin != "cap":
+        raise SceneError(
+            f"{scene.source}: [support] pin = {scene.support.pin!r}: a support plane goes under a pinned cap;"
+            " allowed: 'cap'",
+            ("support.pin",),
+        )
+    d = np.asarray(scene.support.direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    rest = built.model.rest_positions.astype(np.float64)
+    pinned = np.nonzero(built.model.pinned)[0]
+    outer = rest[pinned[np.argmax(rest[pinned] @ d)]]
+    return Planes(outer[None], -d[None], SUPPORT_LAW)
+
+
+def press_setup(built: BuiltScene, backend: str | None = None, *, support: bool = False) -> PressSetup:
+    """The run set-up of a built scene with a ``[press]`` table; ``support``: add :func:`support_plane`
+    to the model (its step is checked against the stable-step estimate with the plane's stiffness)."""
     scene = built.scene
     press = scene.press
     if press is None:
@@ -73,9 +101,19 @@ def press_setup(built: BuiltScene, backend: str | None = None) -> PressSetup:
         )
     direction = np.asarray(press.direction, dtype=np.float64)
     sim = scene.simulation
+    model = built.model
+    if support:
+        model = model.replace(planes=support_plane(built))
+        limit = stable_dt(model, sim.integrator)
+        if sim.dt_s > limit and not sim.allow_unstable_dt:
+            raise SceneError(
+                f"{scene.source}: [simulation] dt_s = {sim.dt_s:g}: beyond the stable-step estimate"
+                f" {limit:.3g} s of {sim.integrator!r} with the support plane",
+                ("simulation.dt_s",),
+            )
     return PressSetup(
         name=scene.name,
-        model=built.model,
+        model=model,
         patch=patch.astype(np.int64),
         direction=direction / np.linalg.norm(direction),
         force_n=press.force_n,
@@ -206,16 +244,18 @@ def run_press_release(
     variants: Sequence[str] = VARIANTS,
     backend: str | None = None,
     keep_positions: bool = False,
+    support: bool = False,
     log: Log | None = None,
 ) -> PressReleaseResult:
-    """Run the experiment on a scene (name, path, Scene or BuiltScene) for each of ``variants``."""
+    """Run the experiment on a scene (name, path, Scene or BuiltScene) for each of ``variants``;
+    ``support``: both models on a support plane under the pinned cap (:func:`support_plane`)."""
     if isinstance(scene, str | os.PathLike):
         built = build_scene(load_scene(scene, overrides))
     elif overrides:
         raise ValueError("overrides need a scene name or path (they are validated with the file)")
     else:
         built = scene if isinstance(scene, BuiltScene) else build_scene(scene)
-    setup = press_setup(built, backend)
+    setup = press_setup(built, backend, support=support)
     traces = {v: run_model(setup, v, keep_positions=keep_positions, log=log) for v in variants}
     return PressReleaseResult(
         setup=setup, traces=traces, summaries={v: summarize(tr, setup) for v, tr in traces.items()}

@@ -7,6 +7,13 @@ fraction times the estimate, that fill the period exactly. So the control period
 never changes; only how finely it is simulated. Because the step follows the model's own estimate,
 the same preset stays stable and keeps its accuracy across mesh sizes, stiffness and mass.
 
+With contact (a model with tools or planes) nothing changes in the rule: the estimate already holds the
+contact law's stiffness and damping at its reference penetration, and the regularised friction's
+damper ``mu f_n / v_eps`` (:mod:`cavity_env.physics.stable_step`), so a preset takes a shorter step on a
+stiff contact or a sharp friction law - more substeps per control period, never a step past the
+contact's own limit (``tests/stability/test_presets_contact.py``). The errors quoted below were measured
+without contact; ``docs/tradeoff.md`` gives the contact study's penetration and force errors.
+
 The figures quoted for each preset are the study's (``benchmarks/results/tradeoff.md``, made by
 ``python -m benchmarks.tradeoff``, 2 cores): *error* is the largest RMS vertex distance to a converged
 RK4 reference over the run, divided by the largest RMS displacement from rest (0.01 = 1 % of the
