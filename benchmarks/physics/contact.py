@@ -3,8 +3,8 @@ it (held, and sliding), and lying on a support plane, side by side in one run.
 
 Run from the repository root::
 
-    python -m benchmarks.physics.contact            # ~1 min; writes benchmarks/results/physics_contact.{md,csv}
-    python -m benchmarks.physics.contact --quick    # seconds: short rounds, a temporary folder
+    python -m benchmarks.physics.contact          # ~1 min; benchmarks/results/physics_contact.{md,csv}
+    python -m benchmarks.physics.contact --quick  # seconds: short rounds, a temporary folder
 
 The scene is ``scenarios/stomach.toml`` (290 vertices, RK4 at its 1.5 ms step), one environment, the
 fused kernel on one thread. Two sphere tools (radii 4 and 6 mm, the law below) sit over the front of the
@@ -23,6 +23,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -87,8 +88,9 @@ def cases() -> tuple[list[Case], float]:
     still = np.zeros((1, 2, 3))
     sliding = np.tile([0.02, 0.0, 0.0], (1, 2, 1))
     back = float(x0[:, 1].max())
-    support = Planes([[0.0, back - 0.001, 0.0]], [[0.0, -1.0, 0.0]], LAW)
-    far = Planes([[0.0, back + 1.0, 0.0]], [[0.0, -1.0, 0.0]], LAW)
+    inward = np.array([[0.0, -1.0, 0.0]])
+    support = Planes(np.array([[0.0, back - 0.001, 0.0]]), inward, LAW)
+    far = Planes(np.array([[0.0, back + 1.0, 0.0]]), inward, LAW)
     return [
         Case("no contact", base, None, None),
         Case("2 tools, 1 cm clear", tools, tips(-0.01), still),
@@ -105,9 +107,12 @@ def _trial(case: Case, dt: float, substeps: int) -> tuple[Trial, dict[str, float
     prepared = sim.prepared
     state = case.model.state(1)
     x, v = np.ascontiguousarray(state.x, np.float64), np.ascontiguousarray(state.v, np.float64)
-    kw = {} if case.tips is None else {"tool_position": case.tips, "tool_velocity": case.velocity}
+    kw: dict[str, Any] = {}
+    held: dict[str, Any] = {}
+    if case.tips is not None and case.velocity is not None:
+        kw = {"tool_position": case.tips, "tool_velocity": case.velocity}
+        held = {**kw, "tool_velocity": np.zeros_like(case.velocity)}
     settle = round(0.3 / dt)
-    held = {**kw, "tool_velocity": np.zeros_like(case.velocity)} if case.tips is not None else {}
     kernels.advance(prepared, x, v, None, dt, settle, "rk4", **held)  # settle against the held tools
     x0, v0 = x.copy(), v.copy()
     info: dict[str, float] = {"vertices": case.model.n_vertices}
@@ -149,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         numba.set_num_threads(threads)
     base = timings[0].cpu_s
-    rows = []
+    rows: list[dict[str, Any]] = []
     for case, timing, info in zip(all_cases, timings, infos, strict=True):
         rows.append(
             {
@@ -162,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "tool_force_n": info.get("tool_force_n", float("nan")),
             }
         )
-    pressed = rows[2]["over_no_contact"]
+    pressed = float(rows[2]["over_no_contact"])
     verdict = "met" if pressed <= TARGET else "missed"
     table = markdown_table(
         [
@@ -192,15 +197,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"Command: `{command_line('benchmarks.physics.contact', argv)}`  ",
             f"Machine: {describe_machine(load_start)}.",
             "",
-            f"Stomach scene ({rows[0]['vertices']} vertices), RK4 at dt = {dt * 1e3:g} ms, one environment, one"
-            f" thread; {substeps} substeps per timed run, best of {rounds} interleaved rounds (thread CPU"
+            f"Stomach scene ({rows[0]['vertices']} vertices), RK4 at dt = {dt * 1e3:g} ms, one environment,"
+            f" one thread; {substeps} substeps per timed run, best of {rounds} interleaved rounds (thread CPU"
             " time; wall time beside it). Law: k = 2e3 N/m^1.5, exponent 1.5, damping 0.5 s/m, friction"
             " 0.3, slip velocity 0.05 m/s; tools of 4 and 6 mm radius.",
             "",
             *table,
             "",
-            f"Target: two pressed tools cost at most {TARGET:.2f}x the substep without contact: {pressed:.3f}x,"
-            f" {verdict}.",
+            f"Target: two pressed tools cost at most {TARGET:.2f}x the substep without contact:"
+            f" {pressed:.3f}x, {verdict}.",
             "",
         ]
     )

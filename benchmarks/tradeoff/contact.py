@@ -145,11 +145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     dt = step_for(estimate, fraction)
                     log(f"  {integrator} {fraction:g} x estimate: dt = {dt:.3g} s")
                     r = run(model, tip0, integrator, dt, duration)
-                    diverged = r.penetration is None or r.force is None
-                    pen_err = math.inf if diverged else float(np.max(np.abs(r.penetration - ref.penetration)))
-                    f_err = (
-                        math.inf if diverged else float(np.max(np.linalg.norm(r.force - ref.force, axis=1)))
-                    )
+                    pen_err = f_err = deepest = math.inf
+                    if r.penetration is not None and r.force is not None:
+                        pen_err = float(np.max(np.abs(r.penetration - ref.penetration)))
+                        f_err = float(np.max(np.linalg.norm(r.force - ref.force, axis=1)))
+                        deepest = float(np.max(r.penetration)) * 1e3
                     rows.append(
                         {
                             "stiffness": level,
@@ -158,9 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             "fraction": fraction,
                             "dt_s": dt,
                             "estimate_s": estimate,
-                            "max_penetration_mm": math.nan
-                            if diverged
-                            else float(np.max(r.penetration)) * 1e3,
+                            "max_penetration_mm": deepest,
                             "ref_penetration_mm": pen_scale * 1e3,
                             "penetration_error": pen_err / pen_scale,
                             "force_error": f_err / f_scale,

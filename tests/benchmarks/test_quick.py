@@ -54,6 +54,29 @@ def test_physics_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert all(float(r["best_us_per_step"]) > 0 for r in rows if not r["note"].startswith("not timed"))
 
 
+def test_physics_contact_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The contact cost rows: no contact, tools clear, pressed (held, sliding), support and far planes."""
+    from benchmarks.physics.contact import main
+
+    out = _quick(main, tmp_path)
+    rows = _csv(out / "physics_contact.csv")
+    assert len(rows) == 6 and rows[0]["case"] == "no contact" and float(rows[0]["over_no_contact"]) == 1.0
+    assert all(float(r["cpu_us_per_substep"]) > 0 for r in rows)
+    assert float(rows[2]["penetration_mm"]) > 0 and "Target:" in (out / "physics_contact.md").read_text()
+
+
+def test_tradeoff_contact_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Contact stiffness x step x integrator, the friction table and the plot."""
+    from benchmarks.tradeoff.contact import main
+
+    out = _quick(main, tmp_path)
+    rows = _csv(out / "tradeoff_contact.csv")
+    assert {r["integrator"] for r in rows} == {"explicit_euler", "semi_implicit_euler", "rk4"}
+    assert all(float(r["ref_penetration_mm"]) > 0 for r in rows)
+    assert (out / "tradeoff_contact.png").stat().st_size > 0
+    assert "## Friction and the step" in (out / "tradeoff_contact.md").read_text()
+
+
 @pytest.mark.slow  # 9-21 s: SubprocVecEnv's two workers each import SB3 and torch
 def test_envs_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """Every configuration (single, SB3's two, native and its variants), the ceiling and the profile."""
@@ -146,6 +169,8 @@ def test_quick_refuses_committed_results(tmp_path: Path) -> None:
 
 ENTRY_POINTS = (
     "benchmarks.physics",
+    "benchmarks.physics.contact",
+    "benchmarks.tradeoff.contact",
     "benchmarks.envs",
     "benchmarks.envs.overhead",
     "benchmarks.tradeoff",

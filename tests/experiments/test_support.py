@@ -48,5 +48,5 @@ def test_the_support_leaves_a_model_that_never_reaches_it_alone() -> None:
 
 def test_a_support_needs_a_pinned_cap() -> None:
     built = build_scene(load_scene("press_sphere", {"support.pin": "none"}))
-    with pytest.raises(SceneError, match="support.*pin"):
+    with pytest.raises(SceneError, match=r"support.*pin"):
         support_plane(built)

@@ -52,7 +52,8 @@ def test_a_clear_tool_is_skipped_and_a_pressed_one_lists_only_its_neighbourhood(
     scratch = _contact.make_scratch(topo, 2)
     packed = _contact.pack_topology(topo), _contact.pack_tools(tools), tools.law.as_array()
     outs = [np.zeros((1, *x.shape)), np.zeros((1, 2, 3)), np.zeros((1, 2, 3)), np.zeros((1, 2))]
-    _contact.tool_contact_batch(x[None], 0 * x[None], tips[None], np.zeros((1, 2, 3)), *packed, scratch, *outs)
+    velocity = np.zeros((1, 2, 3))
+    _contact.tool_contact_batch(x[None], 0 * x[None], tips[None], velocity, *packed, scratch, *outs)
     counts, cache = scratch[_contact.LIST_N], scratch[_contact.T_CACHE]
     assert outs[3][0, 0] > 0.0 and outs[3][0, 1] == 0.0
     assert counts[1].tolist() == [0, 0, 0] and cache[1, _contact.CLEAR] == cache[1, _contact.MARGIN]
