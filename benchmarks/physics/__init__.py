@@ -16,5 +16,6 @@ environment, at the same step; ``data.warning`` is checked for divergence.
 
 Modules: :mod:`~benchmarks.physics.cases` (the meshes, start states and timed runners),
 :mod:`~benchmarks.physics.measure` (the grid and the side studies), :mod:`~benchmarks.physics.report`
-(the Markdown and CSV), :mod:`~benchmarks.physics.cli` (the command).
+(the Markdown and CSV), :mod:`~benchmarks.physics.cli` (the command). What contact costs per substep is
+its own command, :mod:`benchmarks.physics.contact` (``python -m benchmarks.physics.contact``).
 """

@@ -15,5 +15,7 @@ runs the same model in MuJoCo (:mod:`benchmarks.common.mujoco_cavity`) in the sa
 MuJoCo those parts are skipped. The grid is :mod:`benchmarks.tradeoff.grid`. Writes, under ``--out``
 (default ``benchmarks/results``): ``tradeoff.csv`` (every run), ``tradeoff.md`` (tables),
 ``stability_limits.md`` and ``tradeoff_pareto.png`` (:mod:`benchmarks.tradeoff.report`,
-:mod:`benchmarks.tradeoff.plot`). Progress goes to stderr; the tables also go to stdout.
+:mod:`benchmarks.tradeoff.plot`). Progress goes to stderr; the tables also go to stdout. The same
+study with contact (contact stiffness x step x integrator on a tool press) is its own command,
+:mod:`benchmarks.tradeoff.contact` (``python -m benchmarks.tradeoff.contact``).
 """
