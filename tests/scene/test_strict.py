@@ -263,7 +263,7 @@ def test_field_docs_list_literal_choices_and_defaults() -> None:
     sim = {d.key: d for d in field_docs(SimulationSpec)}
     assert sim["integrator"].allowed.startswith("one of 'explicit_euler', 'semi_implicit_euler', 'rk4'")
     assert sim["dtype"].allowed == "one of 'float64', 'float32'"
-    assert sim["backend"].allowed == "one of 'auto', 'numpy', 'numba'"
+    assert sim["backend"].allowed == "one of 'auto', 'numpy', 'numba', 'torch'"
     assert sim["options"].default == {} and sim["options"].type == "table"
     assert sim["dt_s"].allowed == "> 0 and <= 0.1" and sim["dt_s"].unit == "s"
     assert sim["gravity_m_s2"].type == "[float, float, float]"
