@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from cavity_env.physics import stable_dt
+from cavity_env.physics.stable_step import accepted_dt
 from cavity_env.scene import SceneError, load_scene
 from cavity_env.scene.spec import MAX_SETTLE_STEPS
 
@@ -168,8 +169,8 @@ def test_any_scene_any_forces_ends_honestly(
     seed: int,
 ) -> None:
     """Random materials, integrators, steps (0.1-10 x the estimate) and probe-force sequences (up to
-    1e9 N): refused at load, stable, or flagged; an explicit step >= 1.5 x its estimate is never
-    'stable' after 30 periods of forcing."""
+    1e9 N): refused at load (past the accepted share of the estimate), stable, or flagged; an explicit
+    step >= 1.5 x its estimate is never 'stable' after 30 periods of forcing."""
     ks, ks_shape, mass = 10.0**log_ks, 10.0**log_ks_shape, 10.0**log_mass
     overrides = _material(ks, ks_shape, mass, "over" if damping == "over" else "none")
     if damping == "paper":
@@ -198,10 +199,10 @@ def test_any_scene_any_forces_ends_honestly(
             built_sphere(scene_overrides)
         event("refused at load: goal settling would take too many steps")
         return
-    if name in EXPLICIT and fraction > 1.0 + 1e-9 and not allow:
+    if name in EXPLICIT and dt > accepted_dt(model, name, mode) and not allow:
         with pytest.raises(SceneError, match="stable-step estimate"):
             built_sphere(scene_overrides)
-        event("refused at load: past the stable-step estimate")
+        event("refused at load: past the accepted share of the stable-step estimate")
         return
     built = built_sphere(scene_overrides)
     forces = probe_forces(built.model, np.random.default_rng(seed), 10.0**log_force, 30)
