@@ -28,8 +28,9 @@ from cavity_env.physics.implicit import SolverError
 from cavity_env.physics.integrators import INTEGRATORS, make_integrator
 from cavity_env.scene import BuiltScene, build_scene, load_scene
 
-RUN_BUDGET_S = 10.0
-"""Longest one case may simulate: a slower case counts as a hang."""
+RUN_BUDGET_S = 60.0
+"""Longest one case may simulate: a slower case counts as a hang (generous: a first call may compile
+kernels, and CI machines are shared)."""
 
 BOUNDED_OPTIONS: dict[str, dict[str, Any]] = {
     "adaptive_rk": {"max_steps": 400},
