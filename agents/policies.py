@@ -20,7 +20,8 @@ import numpy as np
 
 from agents.expert import Expert, Plan
 from agents.tool_expert import ToolExpert
-from cavity_env.envs.task import Task, load_task
+from cavity_env.envs.loading import load_task
+from cavity_env.envs.task import Task
 from cavity_env.envs.tools import ToolTask
 
 REFERENCE_POLICIES = ("random", "zero", "expert")

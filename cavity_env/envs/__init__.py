@@ -1,6 +1,7 @@
 """Envs layer: the reach task's batched core, the Gymnasium env, the native vector env, rendering (lazily)."""
 
 from cavity_env.envs.core import Batch, new_batch, reset, step_batch
+from cavity_env.envs.loading import load_task
 from cavity_env.envs.reach import CavityReachEnv, make_reach_env
 from cavity_env.envs.task import (
     REWARD_TERMS,
@@ -8,7 +9,6 @@ from cavity_env.envs.task import (
     Evaluation,
     Task,
     action_space,
-    load_task,
     observation_layout,
     observation_space,
 )

@@ -21,7 +21,6 @@ finite state and observation, reports ``unstable``, and is terminated with a bou
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,6 +28,7 @@ from numpy.typing import NDArray
 
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import task as T
+from cavity_env.envs.batch import Batch
 from cavity_env.physics import Control, Inspection, IntegrationError
 from cavity_env.physics.model import State
 
@@ -54,66 +54,6 @@ RESET_INFO_KEYS = ("is_success", "goal_error_m", "shape_error", "volume_ratio", 
 def info_keys(task: T.GoalTask) -> tuple[str, ...]:
     """Keys of ``task``'s per-step info arrays: its reward terms, the shared keys, then its own."""
     return (*(f"reward_{name}" for name in task.reward_names), *SHARED_INFO_KEYS, *task.extra_info_keys)
-
-
-@dataclass
-class Batch:
-    """Mutable state of B envs, what every task has; every array has the env axis first.
-
-    Each task adds its own fields in a subclass (:class:`ReachBatch`, the tool task's
-    :class:`~cavity_env.envs.tools.ToolBatch`)."""
-
-    physics: State
-    """Node positions and velocities, (B, N, 3), m and m/s."""
-    desired: NDArray[np.float32]
-    """Scaled goal marker displacements, (B, 3 M), float32."""
-    obs: NDArray[np.float32]
-    """Last finite ``observation`` vectors, (B, obs_dim), float32."""
-    achieved: NDArray[np.float32]
-    """Last finite scaled marker displacements, (B, 3 M), float32."""
-    shape_error: FloatArray
-    """Shape error of the last finite state, (B,) (see :class:`~cavity_env.physics.Inspection`)."""
-    volume_ratio: FloatArray
-    """Volume ratio of the last finite state, (B,)."""
-    hold: IntArray
-    """Consecutive successful steps, (B,), int64."""
-    unstable: BoolArray
-    """Env diverged since its last reset, (B,)."""
-
-    @property
-    def size(self) -> int:
-        """Number of envs B."""
-        return int(self.hold.shape[0])
-
-
-@dataclass
-class ReachBatch(Batch):
-    """The reach task's batch: the force probes' sites, frames, patch weights and forces."""
-
-    sites: IntArray
-    """Probe site vertices, (B, K), int64."""
-    frames: FloatArray
-    """Contact frames (n, t1, t2) of the sites, (B, K, 3, 3)."""
-    weights: FloatArray
-    """Force share of every vertex for each probe, (B, K, N); rows sum to 1."""
-    forces: FloatArray
-    """Probe forces applied in the last step, world frame, (B, K, 3), N."""
-    goal_action: FloatArray
-    """The admissible action that produced each goal, (B, K * P) (what an oracle would hold)."""
-
-
-def shared_fields(task: T.GoalTask, size: int) -> dict[str, Any]:
-    """The shared :class:`Batch` fields of B envs at rest with zero goals (keywords for a subclass)."""
-    return {
-        "physics": task.model.state(size),
-        "desired": np.zeros((size, task.goal_dim), dtype=np.float32),
-        "obs": np.zeros((size, task.obs_dim), dtype=np.float32),
-        "achieved": np.zeros((size, task.goal_dim), dtype=np.float32),
-        "shape_error": np.zeros(size),
-        "volume_ratio": np.ones(size),
-        "hold": np.zeros(size, dtype=np.int64),
-        "unstable": np.zeros(size, dtype=bool),
-    }
 
 
 def new_batch(task: T.GoalTask, size: int) -> Any:

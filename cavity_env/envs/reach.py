@@ -14,7 +14,7 @@ from gymnasium.wrappers import TimeLimit
 
 from cavity_env.envs import core
 from cavity_env.envs import task as T
-from cavity_env.envs.task import load_task
+from cavity_env.envs.loading import load_task
 from cavity_env.scene import DEFAULT_SCENARIO, Scene
 
 ObsDict = dict[str, Any]

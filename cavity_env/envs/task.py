@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import goals, probes
+from cavity_env.envs.batch import ReachBatch, shared_fields
 from cavity_env.physics import Control, Simulator
 from cavity_env.physics import probes as physics_probes
 from cavity_env.physics.model import Model, State
@@ -309,6 +310,34 @@ class GoalTask:
         """One step's reward terms, success, hold and termination (``batch`` holds the committed goals)."""
         raise NotImplementedError
 
+    def outcome(
+        self,
+        terms: Mapping[str, FloatArray],
+        error_m: FloatArray,
+        success: BoolArray,
+        effort: FloatArray,
+        unstable: BoolArray,
+        hold: IntArray,
+        ends: BoolArray | bool = False,
+        extra: dict[str, NDArray[Any]] | None = None,
+    ) -> Evaluation:
+        """A step's :class:`Evaluation` from its weighted ``terms`` (summed in :attr:`reward_names` order)
+        and success: the hold count after it (``hold`` before), and termination on divergence, on held
+        success (``[episode] hold_steps``) or where the task says (``ends``)."""
+        ordered = {name: terms[name] for name in self.reward_names}
+        held = np.where(success, hold + 1, 0)
+        hold_limit = self.scene.episode.hold_steps
+        return Evaluation(
+            terms=ordered,
+            reward=total_reward(ordered),
+            success=success,
+            goal_error_m=error_m,
+            effort=effort,
+            hold=held,
+            terminated=unstable | ((hold_limit > 0) & (held >= hold_limit)) | ends,
+            extra={} if extra is None else extra,
+        )
+
     def refused(self, step: StepValues) -> BoolArray | bool:
         """Envs whose step went beyond what the model can answer (refused like a divergence); none here."""
         return False
@@ -452,8 +481,6 @@ class Task(GoalTask):
     # -- hooks of the batch core ------------------------------------------------------------------
     def new_batch(self, size: int) -> Any:
         """B envs at rest, placeholder sites, zero goals: a :class:`~cavity_env.envs.core.ReachBatch`."""
-        from cavity_env.envs.core import ReachBatch, shared_fields
-
         k = self.n_probes
         sites = np.broadcast_to(self.candidates[:k], (size, k)).copy()
         return ReachBatch(
@@ -575,17 +602,7 @@ class Task(GoalTask):
         effort_value = self.effort(forces)
         success = self.is_success(err, unstable, desired)
         terms = self.reward_terms(err, effort_value, unstable, success)
-        held = np.where(success, hold + 1, 0)
-        hold_limit = self.scene.episode.hold_steps
-        return Evaluation(
-            terms=terms,
-            reward=total_reward(terms),
-            success=success,
-            goal_error_m=err,
-            effort=effort_value,
-            hold=held,
-            terminated=unstable | ((hold_limit > 0) & (held >= hold_limit)),
-        )
+        return self.outcome(terms, err, success, effort_value, unstable, hold)
 
     def info_terms(self, info: Any, shape: tuple[int, ...]) -> dict[str, FloatArray]:
         """The effort term from ``info["action_effort"]`` (the step's unweighted effort; 0 if absent)."""
@@ -593,32 +610,6 @@ class Task(GoalTask):
         if not np.all(np.isfinite(effort_value)) or np.any(effort_value < 0.0):
             raise ValueError("info['action_effort'] must be finite and >= 0 (the step's unweighted effort)")
         return {"effort": -self.scene.reward.effort_weight * np.asarray(effort_value, dtype=np.float64)}
-
-
-def load_task(
-    scenario: str | os.PathLike[str] | Scene,
-    overrides: Mapping[str, Any] | None = None,
-    kind: str | None = None,
-) -> Any:
-    """The task of a scene (name, path or :class:`Scene`) with overrides: a :class:`Task` for a
-    ``reach`` scene, a :class:`~cavity_env.envs.tools.ToolTask` for a ``tool_reach`` one. ``kind``
-    refuses any other kind, naming the env that runs it."""
-    scene = scenario if isinstance(scenario, Scene) else load_scene(scenario, overrides)
-    if isinstance(scenario, Scene) and overrides:
-        raise ValueError("overrides apply to a scene name or path, not to a Scene object")
-    if kind is not None:
-        check_kind(scene, kind)
-    return task_class(scene).from_built(build_scene(scene))
-
-
-def task_class(scene: Scene) -> type[GoalTask]:
-    """The task class of a scene's kind (an experiment scene is refused, saying how to run it)."""
-    if scene.kind == "tool_reach":
-        from cavity_env.envs.tools import ToolTask
-
-        return ToolTask
-    check_kind(scene, "reach")
-    return Task
 
 
 def observation_space(task: GoalTask) -> spaces.Dict:

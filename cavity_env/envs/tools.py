@@ -54,7 +54,7 @@ from numpy.typing import NDArray
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
 from cavity_env.envs import goals, probes
 from cavity_env.envs import task as T
-from cavity_env.envs.core import Batch, shared_fields
+from cavity_env.envs.batch import Batch, shared_fields
 from cavity_env.physics import Control
 from cavity_env.physics.model import State
 from cavity_env.physics.stable_step import TUNNEL_PENETRATION_FRACTION, max_tool_speed
@@ -116,10 +116,7 @@ def tool_frame(axis: Sequence[float]) -> FloatArray:
     """Rows ``(axis, t1, t2)``: the unit shaft axis and two unit directions across it, (3, 3)."""
     a = np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    t1 = np.cross(a, helper)
-    t1 /= np.linalg.norm(t1)
-    return np.stack([a, t1, np.cross(a, t1)])
+    return np.stack([a, *_across(a)])
 
 
 @dataclass(frozen=True, eq=False)
@@ -396,28 +393,15 @@ class ToolTask(T.GoalTask):
         err = self.goal_error_m(batch.achieved, batch.desired)
         success = self.is_success(err, unstable, batch.desired)
         terms = {**self.goal_terms(err, success, unstable), **self._weighted(effort, excess)}
-        terms = {name: terms[name] for name in self.reward_names}
-        held = np.where(success, batch.hold + 1, 0)
-        hold_limit = self.scene.episode.hold_steps
-        ended = unstable | ((hold_limit > 0) & (held >= hold_limit))
-        if self.tools.terminate_on_unsafe:
-            ended = ended | unsafe
-        return T.Evaluation(
-            terms=terms,
-            reward=T.total_reward(terms),
-            success=success,
-            goal_error_m=err,
-            effort=effort,
-            hold=held,
-            terminated=ended,
-            extra={
-                "tool_force_n": magnitude,
-                "unsafe_force": unsafe,
-                "unsafe_excess": excess,
-                "tool_at_limit": at_limit,
-                "tool_overload": step.report["tool_overload"],
-            },
-        )
+        extra = {
+            "tool_force_n": magnitude,
+            "unsafe_force": unsafe,
+            "unsafe_excess": excess,
+            "tool_at_limit": at_limit,
+            "tool_overload": step.report["tool_overload"],
+        }
+        ends = unsafe if self.tools.terminate_on_unsafe else False
+        return self.outcome(terms, err, success, effort, unstable, batch.hold, ends, extra)
 
     def _weighted(self, effort: Any, excess: Any) -> dict[str, FloatArray]:
         w = self.scene.reward

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from cavity_env.envs import core
 from cavity_env.envs import task as T
-from cavity_env.envs.task import load_task
+from cavity_env.envs.loading import load_task
 from cavity_env.physics import State
 from cavity_env.scene import DEFAULT_SCENARIO, Scene
 
