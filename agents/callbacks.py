@@ -1,4 +1,4 @@
-"""Training callbacks: periodic evaluation on the fixed evaluation seeds, and the learning curve.
+"""Training callbacks: periodic evaluation on the fixed validation seeds, and the learning curve.
 
 :class:`FixedSeedEval` plays the role of SB3's ``EvalCallback`` (logs ``eval/*`` to tensorboard,
 keeps the best model with its normaliser), but every evaluation replays the same episodes
@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.curves import CURVE_FIELDS
-from agents.evaluate import EVAL_SEED, aggregate, eval_seeds, run_episodes
+from agents.evaluate import VALIDATION_SEED, aggregate, eval_seeds, run_episodes
 from agents.policies import PPOPolicy
 
 
@@ -34,7 +34,7 @@ class FixedSeedEval(BaseCallback):
         scenario: str,
         eval_freq: int,
         episodes: int,
-        seed: int = EVAL_SEED,
+        seed: int = VALIDATION_SEED,
         start_episodes: int = 0,
         start_wall_s: float = 0.0,
     ) -> None:

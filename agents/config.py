@@ -151,7 +151,7 @@ class TrainConfig:
         le=1e12,
     )
     eval_episodes: int = spec(
-        30, doc="Episodes of each periodic evaluation, on the fixed evaluation seeds.", ge=1, le=1e6
+        30, doc="Episodes of each periodic evaluation, on the fixed validation seeds.", ge=1, le=1e6
     )
     checkpoint_freq: int = spec(
         50_000,

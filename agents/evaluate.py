@@ -1,8 +1,10 @@
 """Evaluate a policy on a fixed set of episodes: ``python -m agents.evaluate``.
 
-Episode ``i`` of an evaluation resets the env with seed ``seed + i`` (``seed`` defaults to
-:data:`EVAL_SEED`, far from the small training seeds), so every policy, every training seed and
-every periodic evaluation during training meets the same probe sites and goals.
+Episode ``i`` of an evaluation resets the env with seed ``seed + i``. Two disjoint seed sets, both far
+from the small training seeds: the periodic evaluations during training (the learning curve, the best
+model, any tuning) use the validation seeds from :data:`VALIDATION_SEED`; this command and the report
+default to the test seeds from :data:`TEST_SEED`, which nothing is tuned on. Every policy and every
+training seed meets the same probe sites and goals within a set.
 
 Per episode: success (the goal is reached at the episode's last step), the final RMS goal error,
 the mean effort (``info["action_effort"]``, mean over probes of ``(|F| / max_force_n)^2``), the
@@ -42,8 +44,16 @@ PROG = "python -m agents.evaluate"
 MAX_EPISODES = 1_000_000
 """Most episodes of one evaluation."""
 
-EVAL_SEED = 1_000_000
-"""First evaluation seed; episode ``i`` uses ``EVAL_SEED + i``."""
+VALIDATION_SEED = 1_000_000
+"""First validation seed (periodic evaluations during training, tuning); episode ``i`` uses
+``VALIDATION_SEED + i``."""
+
+TEST_SEED = VALIDATION_SEED + MAX_EPISODES
+"""First test seed (the reported tables); disjoint from the validation seeds for any episode count
+up to :data:`MAX_EPISODES`."""
+
+EVAL_SEED = TEST_SEED
+"""Default first seed of ``python -m agents.evaluate``: the test set."""
 
 JSON_KEYS = (
     "scenario",

@@ -3,7 +3,8 @@
 ``python -m agents.report --runs runs/agents --episodes 100 --out benchmarks/results``:
 
 * evaluates every run's final model (``<runs>/<scenario>/seed*/``) and the references (random,
-  zero force, expert) on the same fixed evaluation seeds (cached beside the runs as JSON);
+  zero force, expert) on the same fixed test seeds (:data:`agents.evaluate.TEST_SEED`, never used in
+  training or tuning; cached beside the runs as JSON);
 * PPO rows: mean over training seeds of each seed's evaluation mean, with a 95 % confidence
   interval from Student's t over the seeds; reference rows (no training seed): mean over the
   evaluation episodes with a normal-approximation 95 % interval;
@@ -12,7 +13,7 @@
 * training cost per seed: wall-clock time (evaluations excluded), CPU time, env steps per second;
 * writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
   (success rate and goal error against env steps, mean over seeds with a min-max band, from the
-  periodic evaluations on the first ``eval_episodes`` evaluation seeds; the reference lines are on
+  periodic evaluations on the first ``eval_episodes`` validation seeds; the reference lines are on
   those same episodes).
 
 Bad input (an unknown scene, a runs folder that is missing or a file, an output folder that is a file,
@@ -33,7 +34,7 @@ import numpy as np
 
 from agents.config import ConfigError
 from agents.curves import episodes_to_success, read_curve
-from agents.evaluate import EVAL_SEED, MAX_EPISODES, evaluate
+from agents.evaluate import MAX_EPISODES, TEST_SEED, VALIDATION_SEED, evaluate
 from cavity_env.cli import USER_ERRORS, ArgumentParser, out_dir, report_error
 from cavity_env.scene import load_scene
 from cavity_env.scene.spec import NAME_PATTERN
@@ -54,27 +55,21 @@ def t_ci95(values: Any) -> float:
     return float(t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
 
 
-def cached_eval(path: Path, policy: str, scenario: str, episodes: int, refresh: bool) -> dict[str, Any]:
+def cached_eval(
+    path: Path, policy: str, scenario: str, episodes: int, refresh: bool, seed: int = TEST_SEED
+) -> dict[str, Any]:
     """The evaluation stored at ``path`` (``summary`` and per-episode ``episodes``), or a fresh one."""
     if path.exists() and not refresh:
         stored: dict[str, Any] = json.loads(path.read_text())
         summary = stored.get("summary", {})
-        if summary.get("episodes") == episodes and summary.get("seed") == EVAL_SEED:
+        if summary.get("episodes") == episodes and summary.get("seed") == seed:
             return stored
-    print(f"  evaluating {policy} on {scenario} ({episodes} episodes)", file=sys.stderr, flush=True)
-    summary, results = evaluate(policy, scenario, episodes)
+    which = "test" if seed == TEST_SEED else "validation"
+    print(f"  evaluating {policy} on {scenario} ({episodes} {which} episodes)", file=sys.stderr, flush=True)
+    summary, results = evaluate(policy, scenario, episodes, seed)
     stored = {"summary": summary, "episodes": [asdict(e) for e in results]}
     path.write_text(json.dumps(stored, indent=1) + "\n")
     return stored
-
-
-def first_episodes(stored: dict[str, Any], n: int) -> dict[str, float]:
-    """Success rate and mean goal error (mm) over the first ``n`` episodes of a stored evaluation."""
-    head = stored["episodes"][:n]
-    return {
-        "success_rate": float(np.mean([e["success"] for e in head])),
-        "goal_error_mm": float(np.mean([e["goal_error_m"] for e in head]) * 1e3),
-    }
 
 
 def scenario_runs(runs_dir: Path, scenario: str) -> list[Path]:
@@ -115,8 +110,19 @@ def summarize_scenario(
         )
         for name in REFERENCES
     }
-    # The curves' periodic evaluations use the first eval_episodes of the same seeds: so do their lines.
-    n_curve = min((r["curve_episodes"] for r in seeds), default=episodes)
+    # The curves' periodic evaluations run on the first eval_episodes validation seeds: so do their lines.
+    n_curve = min((r["curve_episodes"] for r in seeds), default=min(episodes, 40))
+    validation = {
+        name: cached_eval(
+            runs_dir / scenario / f"validation_{name}_{n_curve}.json",
+            name,
+            scenario,
+            n_curve,
+            refresh,
+            VALIDATION_SEED,
+        )
+        for name in REFERENCES
+    }
     return {
         "scenario": scenario,
         "episodes": episodes,
@@ -124,7 +130,7 @@ def summarize_scenario(
         "ppo": seeds,
         "references": {name: e["summary"] for name, e in stored.items()},
         "curve_episodes": n_curve,
-        "curve_references": {name: first_episodes(e, n_curve) for name, e in stored.items()},
+        "curve_references": {name: e["summary"] for name, e in validation.items()},
     }
 
 
@@ -240,7 +246,7 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
             ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
             ax.set_xlabel("env steps")
             ax.set_ylabel(label)
-            ax.set_title(f"{s['scenario']} ({s['curve_episodes']} evaluation episodes per point)")
+            ax.set_title(f"{s['scenario']} ({s['curve_episodes']} validation episodes per point)")
             ax.grid(alpha=0.3)
         row[1].set_yscale("log")
     axes[0][0].legend(fontsize=7, loc="best")

@@ -8,7 +8,7 @@ The config is resolved by :func:`agents.config.load_config` (defaults, the scene
 * ``model.zip`` and ``vecnormalize.pkl``: the final policy and its observation/reward statistics;
 * ``best_model.zip`` / ``best_vecnormalize.pkl``: the best periodic evaluation's;
 * ``checkpoints/``: every ``checkpoint_freq`` steps, model and normaliser;
-* ``eval_curve.csv``: the periodic evaluations on the fixed evaluation seeds (the learning curve);
+* ``eval_curve.csv``: the periodic evaluations on the fixed validation seeds (the learning curve);
 * ``tb/``: tensorboard logs (``tensorboard --logdir runs/agents``);
 * ``metadata.json``: versions, seeds, wall-clock and CPU time, env steps per second, final evaluation.
 
@@ -179,7 +179,7 @@ def train(config: TrainConfig, resume: Path | None = None, force: bool = False) 
 
     from agents.callbacks import FixedSeedEval
     from agents.envs import make_env, make_vec_env, normalize
-    from agents.evaluate import EVAL_SEED
+    from agents.evaluate import VALIDATION_SEED
 
     torch.set_num_threads(config.torch_threads)
     import numba
@@ -253,7 +253,7 @@ def train(config: TrainConfig, resume: Path | None = None, force: bool = False) 
         "scenario": config.scenario_name,
         "seed": config.seed,
         "env_seeds": [config.seed + i for i in range(config.n_envs)],
-        "eval_seed": EVAL_SEED,
+        "eval_seed": VALIDATION_SEED,
         "eval_episodes": config.eval_episodes,
         "timesteps": model.num_timesteps,
         "training_episodes": evaluator.episodes_done,

@@ -10,6 +10,7 @@ import pytest
 
 from agents.config import load_config
 from agents.curves import episodes_to_success
+from agents.evaluate import EVAL_SEED, MAX_EPISODES, TEST_SEED, VALIDATION_SEED, eval_seeds
 from agents.report import main, t_ci95
 from agents.train import train
 
@@ -45,3 +46,18 @@ def test_report_from_tiny_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert (out / "agents_curve.png").stat().st_size > 10_000
     assert (runs / "sphere" / "seed0" / "final_eval_2.json").exists()  # cached for the next report
     assert "sphere" in capsys.readouterr().out
+    # The table is on the test seeds, the curve (and its reference lines) on the validation seeds.
+    assert data[0]["ppo"][0]["eval"]["seed"] == TEST_SEED
+    for name in ("expert", "random", "zero"):
+        assert data[0]["references"][name]["seed"] == TEST_SEED
+        assert data[0]["curve_references"][name]["seed"] == VALIDATION_SEED
+    meta = json.loads((runs / "sphere" / "seed0" / "metadata.json").read_text())
+    assert meta["eval_seed"] == VALIDATION_SEED
+
+
+def test_validation_and_test_seeds_are_disjoint() -> None:
+    """Any two evaluations of up to MAX_EPISODES episodes, one per set, share no reset seed."""
+    validation = eval_seeds(MAX_EPISODES, VALIDATION_SEED)
+    test = eval_seeds(MAX_EPISODES, TEST_SEED)
+    assert max(validation) < min(test) and EVAL_SEED == TEST_SEED
+    assert min(validation) > 10_000  # far from the training seeds (env i of seed S resets with S + i)
