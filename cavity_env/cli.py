@@ -137,8 +137,9 @@ def press_release(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
 
     overrides = _overrides(args.set)
     _press_scene(args.scenario, overrides)
-    result = run_press_release(args.scenario, overrides, backend=args.backend, log=_log)
-    name = result.setup.name
+    support = bool(getattr(args, "support", False))
+    result = run_press_release(args.scenario, overrides, backend=args.backend, support=support, log=_log)
+    name = result.setup.name + ("_support" if support else "")
     csv_path = report.write_timeseries_csv(result, output_file(folder, f"{name}_timeseries.csv"))
     files = {"csv": str(csv_path)}
     if not args.no_plots:
@@ -604,6 +605,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=DEMO_SCENARIO, help="scene name in scenarios/ or a .toml path")
     p.add_argument("--set", help=set_help, **setters)  # type: ignore[arg-type]
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument(
+        "--support",
+        action="store_true",
+        help="both models rest on a support plane under the pinned cap (the paper has none)",
+    )
     _common(p, "out/press_release")
     p.set_defaults(func=cmd_press_release)
 

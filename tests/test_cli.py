@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -124,6 +125,18 @@ def test_outputs_go_only_under_out(
         "press_sphere_timeseries.csv",
     ]
     assert not any(work.iterdir())
+
+
+def test_press_release_on_the_support_plane(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--support``: the same run on a support plane, under its own file names, saying so."""
+    short = ["--set", "press.press_s=0.05", "--set", "press.duration_s=0.1", "--no-plots", "--json"]
+    assert main(["press-release", *short, "--support", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["support"] is True and "on a support plane under the pinned cap" in out
+    assert (tmp_path / "press_sphere_support_summary.json").exists()
+    assert main(["press-release", *short, "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["support"] is False
 
 
 def test_a_genuine_bug_keeps_its_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -89,7 +89,8 @@ def setup_line(result: PressReleaseResult) -> str:
         f"scene {s.name}: {s.model.n_vertices} vertices ({int(s.model.pinned.sum())} pinned), press"
         f" {s.force_n:g} N over {len(s.patch)} vertices for {s.release_s:g} s, run to"
         f" {s.total_steps * s.dt_s:g} s; {s.integrator} at dt = {s.dt_s * 1e3:g} ms ({s.backend});"
-        f" shape error in units of the bounding radius {s.model.bounding_radius * 1e3:.3g} mm"
+        + (" on a support plane under the pinned cap;" if s.model.planes is not None else "")
+        + f" shape error in units of the bounding radius {s.model.bounding_radius * 1e3:.3g} mm"
     )
 
 
@@ -108,6 +109,7 @@ def summary_json(result: PressReleaseResult, **extra: Any) -> dict[str, Any]:
         "n_vertices": s.model.n_vertices,
         "n_pinned": int(s.model.pinned.sum()),
         "n_patch": len(s.patch),
+        "support": s.model.planes is not None,
         "bounding_radius_m": s.model.bounding_radius,
         **extra,
     }
