@@ -41,3 +41,12 @@ def episodes_to_success(curve: list[dict[str, float]], target: float = SUCCESS_T
         if row["success_rate"] >= target:
             return row["episodes"]
     return None
+
+
+def wall_to_success(curve: list[dict[str, float]], target: float = SUCCESS_TARGET) -> float | None:
+    """Training wall-clock seconds (evaluations excluded) at the first periodic evaluation with success
+    >= ``target`` (None if never)."""
+    for row in curve:
+        if row["success_rate"] >= target:
+            return row["wall_s"]
+    return None

@@ -12,6 +12,7 @@ flattened observations for ``MlpPolicy``, :class:`~stable_baselines3.common.vec_
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Mapping
 from functools import partial
 from typing import TYPE_CHECKING, Any
 
@@ -41,9 +42,12 @@ def native_available() -> bool:
     return importlib.util.find_spec("agents.sb3_vec") is not None
 
 
-def make_env(scenario: str, flatten: bool = False) -> gym.Env[Any, Any]:
-    """One env of ``scenario`` (:func:`env_id`; its TimeLimit included), flattened if asked."""
-    env: gym.Env[Any, Any] = gym.make(env_id(scenario), scenario=scenario)
+def make_env(
+    scenario: str, flatten: bool = False, overrides: Mapping[str, Any] | None = None
+) -> gym.Env[Any, Any]:
+    """One env of ``scenario`` (:func:`env_id`; its TimeLimit included) with scene ``overrides``
+    (dotted keys), flattened if asked."""
+    env: gym.Env[Any, Any] = gym.make(env_id(scenario), scenario=scenario, overrides=dict(overrides or {}))
     return FlattenObservation(env) if flatten else env
 
 

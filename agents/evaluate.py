@@ -26,6 +26,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -181,10 +182,16 @@ def aggregate(
 
 
 def evaluate(
-    policy_spec: str, scenario: str = DEFAULT_SCENARIO, episodes: int = 50, seed: int = EVAL_SEED
+    policy_spec: str,
+    scenario: str = DEFAULT_SCENARIO,
+    episodes: int = 50,
+    seed: int = EVAL_SEED,
+    *,
+    overrides: Mapping[str, Any] | None = None,
 ) -> tuple[dict[str, Any], list[Episode]]:
-    """Evaluate ``ppo:PATH`` / ``random`` / ``zero`` / ``expert`` on ``scenario``: (summary, episodes)."""
-    env = make_env(scenario)
+    """Evaluate ``ppo:PATH`` / ``random`` / ``zero`` / ``expert`` on ``scenario`` (with scene
+    ``overrides``): (summary, episodes)."""
+    env = make_env(scenario, overrides=overrides)
     try:
         policy = make_policy(policy_spec, env)
         start = time.perf_counter()

@@ -8,8 +8,9 @@
 * PPO rows: mean over training seeds of each seed's evaluation mean, with a 95 % confidence
   interval from Student's t over the seeds; reference rows (no training seed): mean over the
   evaluation episodes with a normal-approximation 95 % interval;
-* episodes to success: training episodes until a periodic evaluation first reached
-  ``--target`` success (per seed; "not reached" counts are stated);
+* episodes and wall-clock to success: training episodes and training wall-clock (evaluations
+  excluded) until a periodic evaluation first reached ``--target`` success (mean over the seeds that
+  reached it; "not reached" counts are stated);
 * training cost per seed: wall-clock time (evaluations excluded), CPU time, env steps per second;
 * writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
   (success rate and goal error against env steps, mean over seeds with a min-max band, from the
@@ -33,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import ConfigError
-from agents.curves import episodes_to_success, read_curve
+from agents.curves import episodes_to_success, read_curve, wall_to_success
 from agents.evaluate import MAX_EPISODES, TEST_SEED, VALIDATION_SEED, evaluate
 from cavity_env.cli import USER_ERRORS, ArgumentParser, out_dir, report_error
 from cavity_env.scene import load_scene
@@ -101,6 +102,7 @@ def summarize_scenario(
                 "cpu_s": meta["cpu_s"],
                 "env_steps_per_s": meta["env_steps_per_s"],
                 "episodes_to_success": episodes_to_success(curve, target),
+                "wall_to_success_s": wall_to_success(curve, target),
                 "curve": curve,
             }
         )
@@ -154,6 +156,12 @@ def ppo_row(s: dict[str, Any]) -> dict[str, str]:
         if reached
         else f"not reached (0/{n})"
     )
+    to_target = [r["wall_to_success_s"] for r in s["ppo"] if r.get("wall_to_success_s") is not None]
+    wts = (
+        f"{np.mean(to_target):.0f} s" + (f" ({len(to_target)}/{n} seeds)" if len(to_target) < n else "")
+        if to_target
+        else f"not reached (0/{n})"
+    )
     wall = [r["train_wall_s"] for r in s["ppo"]]
     cpu = [r["cpu_s"] for r in s["ppo"]]
     rate = [r["env_steps_per_s"] for r in s["ppo"]]
@@ -164,6 +172,7 @@ def ppo_row(s: dict[str, Any]) -> dict[str, str]:
         "effort": _pm(*col("effort"), 3),
         "steps": _pm(*col("steps_to_success"), 1),
         "episodes": ets,
+        "wall_to_success": wts,
         "budget": f"{int(np.mean([r['timesteps'] for r in s['ppo']])):,} steps",
         "wall": f"{np.mean(wall):.0f} s ({np.mean(cpu):.0f} CPU s)",
         "rate": f"{np.mean(rate):.0f}",
@@ -180,6 +189,7 @@ def reference_row(name: str, e: dict[str, Any]) -> dict[str, str]:
         "effort": f"{e['effort']:.3f}",
         "steps": "-" if steps is None else f"{steps:.1f}",
         "episodes": "-",
+        "wall_to_success": "-",
         "budget": "-",
         "wall": "-",
         "rate": "-",
@@ -193,6 +203,7 @@ COLUMNS = (
     ("effort", "effort"),
     ("steps", "steps to success"),
     ("episodes", "episodes to success"),
+    ("wall_to_success", "wall-clock to success"),
     ("budget", "training budget / seed"),
     ("wall", "training wall-clock / seed"),
     ("rate", "env-steps/s"),

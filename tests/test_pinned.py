@@ -35,10 +35,14 @@ SINGLE_DIGESTS = {
 """sha256 prefix of 12 seeded single-env steps per RL scene (observations, infos, rewards, flags)."""
 
 VECTOR_DIGESTS: dict[str, str] = {
-    "sphere": "f901c23446240aeb",
-    "stomach": "9d650063707a6773",
+    "sphere": "4be8b17440db82fe",
+    "stomach": "063c7f1bbd183012",
 }
-"""sha256 prefix of 12 seeded native vector-env steps (B = 3, with autoresets) per scene."""
+"""sha256 prefix of 12 seeded native vector-env steps (B = 3, with autoresets) per scene.
+
+Re-pinned when the reach scenes gained ``[goal] success_fraction = 0.25`` and ``min_goal_m = 1 mm``
+(sphere: an autoreset's goal drawn again; stomach: a success flag); with both keys set to 0 the
+rollouts give the previous digests (f901c23446240aeb, 9d650063707a6773)."""
 
 
 def _update(h: Any, obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:

@@ -8,7 +8,7 @@ Each run is ``python -m agents.train --scenario NAME --seed S`` with the scene's
 hyper-parameters (``scenarios/agents/<scene>.toml``, whose ``total_timesteps`` is the budget),
 in its own process, one after another. Finished runs are kept and skipped, so an interrupted
 benchmark resumes (and two invocations with different ``--scenarios`` can share the work). Then
-``python -m agents.report`` evaluates everything on the fixed evaluation seeds and writes
+``python -m agents.report`` evaluates everything on the fixed test seeds and writes
 ``benchmarks/results/agents.md``, ``agents.json`` and ``agents_curve.png``.
 
 ``--quick`` trains one seed on ``sphere`` for a few hundred steps (:data:`QUICK_TRAIN`) and evaluates
@@ -53,11 +53,14 @@ Made by `python -m benchmarks.agents.run_benchmark --scenarios {scenarios} --see
 ({machine}, {cpus} cores shared with other engineers' jobs, CPU only). PPO budgets, env steps per seed
 (`total_timesteps` in `scenarios/agents/<scene>.toml`): {budgets}.
 
-Every policy is evaluated on the same {episodes} episodes (reset seeds 1000000 + i). Success: the goal
-is reached at the episode's last step. Goal error: RMS marker error at the last step. Effort: mean over
+Every policy is evaluated on the same {episodes} test episodes (reset seeds 2000000 + i; the periodic
+evaluations during training, and so the learning curves, use the disjoint validation seeds 1000000 + i).
+Success: the goal is reached at the episode's last step, under the scene's criterion (RMS marker error
+below its threshold and below its fraction of the goal's own size; benchmarks/results/goals.md).
+Goal error: RMS marker error at the last step. Effort: mean over
 steps of mean_k (|F_k| / max_force_n)^2. Steps to success: first step within the goal, over the
 episodes that reached it. Episodes to success: training episodes until a periodic evaluation (40
-episodes) first reached 80 % success. PPO: mean over training seeds ± 95 % t-interval over the
+validation episodes) first reached 80 % success. PPO: mean over training seeds ± 95 % t-interval over the
 seeds. References: mean ± 95 % interval over the evaluation episodes. Wall-clock: training only
 (periodic evaluations excluded), mean per seed, with the run's CPU seconds (user + system) beside it;
 env-steps/s = env steps over that wall-clock time."""

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import Any, ClassVar
 
@@ -38,6 +38,9 @@ from cavity_env.physics.model import Model, State
 from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
 from cavity_env.scene.errors import SceneError
 from cavity_env.scene.spec import RewardSpec
+
+MAX_GOAL_DRAWS = 20
+"""Most draws of one env's goal under ``[goal] min_goal_m`` before its reset is refused."""
 
 OBS_LIMIT = 1.0e6
 """Bound of every observation component. A scaled observation past it (or non-finite) means the
@@ -255,7 +258,39 @@ class GoalTask:
         raise NotImplementedError
 
     def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Any:
-        """New episodes for ``len(rngs)`` envs, env i drawing from ``rngs[i]``."""
+        """New episodes for ``len(rngs)`` envs, env i drawing from ``rngs[i]`` (:meth:`draw_episodes`).
+
+        With ``[goal] min_goal_m`` > 0, an env whose settled goal's RMS marker displacement is below it
+        draws again from its own generator (sites too, unless given), up to :data:`MAX_GOAL_DRAWS` draws;
+        past that the reset is refused naming the key (nothing has changed: the batch core starts
+        episodes only after they are drawn)."""
+        episodes = self.draw_episodes(rngs, sites)
+        least = self.scene.goal.min_goal_m
+        if least <= 0.0:
+            return episodes
+        given = (
+            None if sites is None else np.broadcast_to(np.asarray(sites), (len(rngs), *np.shape(sites)[-1:]))
+        )
+        for _ in range(MAX_GOAL_DRAWS - 1):
+            small = np.flatnonzero(self.goal_size_m(episodes.desired) < least)
+            if small.size == 0:
+                return episodes
+            again = self.draw_episodes([rngs[int(i)] for i in small], None if given is None else given[small])
+            for f in fields(episodes):
+                getattr(episodes, f.name)[small] = getattr(again, f.name)
+        small = np.flatnonzero(self.goal_size_m(episodes.desired) < least)
+        if small.size:
+            raise SceneError(
+                f"{self.scene.source}: [goal] min_goal_m = {least:g}: {small.size} of {len(rngs)} goals"
+                f" stayed below it after {MAX_GOAL_DRAWS} draws (their RMS marker displacement, m:"
+                f" {np.round(self.goal_size_m(episodes.desired[small]), 6).tolist()[:4]}); lower it, or"
+                " raise the goal forces or depths",
+                ("goal.min_goal_m",),
+            )
+        return episodes
+
+    def draw_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Any:
+        """One draw of new episodes for ``len(rngs)`` envs (no goal-size check): the task's sampler."""
         raise NotImplementedError
 
     def start(self, batch: Any, idx: IntArray, episodes: Any, rest: State) -> FloatArray:
@@ -348,6 +383,10 @@ class GoalTask:
         d = x[:, self.markers] - self.marker_rest
         return d.reshape(x.shape[0], -1) / self.length_scale_m
 
+    def goal_size_m(self, desired: Any) -> FloatArray:
+        """RMS marker displacement of goals (..., 3 M) in metres: the error of staying at rest."""
+        return self.goal_error_m(desired, np.zeros(np.shape(desired)))
+
     def goal_error_m(self, achieved: Any, desired: Any) -> FloatArray:
         """RMS marker error in metres, (...,), from scaled goal vectors (..., 3 M)."""
         diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
@@ -357,15 +396,15 @@ class GoalTask:
 
     def is_success(self, error_m: FloatArray, unstable: BoolArray, desired: Any = None) -> BoolArray:
         """Success: the RMS marker error is below ``success_threshold_m`` (and, with ``[goal]
-        success_fraction`` f > 0, below f times the RMS marker displacement of the ``desired`` goal
+        success_fraction`` f > 0, at most f times the RMS marker displacement of the ``desired`` goal
         (..., 3 M)), on a step that did not diverge."""
         goal = self.scene.goal
         ok = np.asarray(error_m) < goal.success_threshold_m
         if goal.success_fraction > 0.0:
             if desired is None:
                 raise ValueError("is_success: [goal] success_fraction > 0 needs the desired goals")
-            size = self.goal_error_m(desired, np.zeros(np.shape(desired)))
-            ok = ok & (np.asarray(error_m) < goal.success_fraction * size)
+            # <=: a goal equal to the achieved one (HER's relabelling) is reached even at rest, size 0
+            ok = ok & (np.asarray(error_m) <= goal.success_fraction * self.goal_size_m(desired))
         return ok & ~np.asarray(unstable, dtype=bool)
 
     def goal_terms(self, error_m: Any, success: Any, unstable: Any) -> dict[str, FloatArray]:
@@ -517,7 +556,7 @@ class Task(GoalTask):
         return self.evaluate(batch.achieved, batch.desired, step.values["forces"], unstable, batch.hold)
 
     # -- episodes -------------------------------------------------------------------------------
-    def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
+    def draw_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
         """Probe sites, then an admissible goal action, per env (``rngs[i]`` for env i, in that order);
         then every goal settles in one batched simulation of the scene's own physics.
 

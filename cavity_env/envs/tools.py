@@ -228,7 +228,7 @@ class ToolTask(T.GoalTask):
         return f"tool {index // 3} {COMPONENTS[self.tools.control][index % 3]}"
 
     # -- episodes --------------------------------------------------------------------------------
-    def sample_episodes(
+    def draw_episodes(
         self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None
     ) -> ToolEpisodes:
         """Sites, goal depths, stand-offs and offsets per env (``rngs[i]`` for env i, in that order);

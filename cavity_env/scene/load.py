@@ -285,6 +285,13 @@ def check_scene(scene: Scene) -> None:
             ["support.indices", "support.pin"],
         )
     _check_range(src, "goal", "force_fraction_range", scene.goal.force_fraction_range)
+    if scene.kind == "reach" and scene.goal.min_goal_m > 0.0 and scene.goal.force_fraction_range[1] == 0.0:
+        raise SceneError(
+            f"{src}: [goal] min_goal_m = {scene.goal.min_goal_m:g}: no goal can reach it,"
+            " force_fraction_range = [0, 0] leaves every goal at rest; set min_goal_m = 0 or allow goal"
+            " forces",
+            ["goal.min_goal_m", "goal.force_fraction_range"],
+        )
     if scene.press is not None and not scene.press.press_s < scene.press.duration_s:
         raise SceneError(
             f"{src}: [press] press_s = {scene.press.press_s}: must be shorter than duration_s ="

@@ -290,6 +290,14 @@ class GoalSpec:
         ge=0.0,
         le=1.0,
     )
+    min_goal_m: float = spec(
+        0.0,
+        doc="Goals whose RMS marker displacement is below this are drawn again (0 = off): goals too small"
+        " to tell from rest.",
+        unit="m",
+        ge=0.0,
+        le=1e3,
+    )
     displacement_scale_m: float = spec(
         0.0,
         doc="Length dividing marker displacements in observations and goals (order-1 scaling);"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from agents.config import load_config
-from agents.curves import episodes_to_success
+from agents.curves import episodes_to_success, wall_to_success
 from agents.evaluate import EVAL_SEED, MAX_EPISODES, TEST_SEED, VALIDATION_SEED, eval_seeds
 from agents.report import main, t_ci95
 from agents.train import train
@@ -24,10 +24,14 @@ def test_t_interval_of_three_seeds() -> None:
 
 
 def test_episodes_to_success_is_the_first_evaluation_at_target() -> None:
-    """The training episodes of the first evaluation at or above the target; None if never."""
-    curve = [{"episodes": 0.0, "success_rate": 0.1}, {"episodes": 40.0, "success_rate": 0.8}]
-    assert episodes_to_success(curve, 0.8) == 40.0
-    assert episodes_to_success(curve, 0.9) is None
+    """Training episodes (and wall-clock) at the first evaluation at or above the target; None if never."""
+    curve = [
+        {"episodes": 0.0, "wall_s": 0.0, "success_rate": 0.1},
+        {"episodes": 40.0, "wall_s": 12.5, "success_rate": 0.8},
+        {"episodes": 80.0, "wall_s": 30.0, "success_rate": 0.9},
+    ]
+    assert episodes_to_success(curve, 0.8) == 40.0 and wall_to_success(curve, 0.8) == 12.5
+    assert episodes_to_success(curve, 0.95) is None and wall_to_success(curve, 0.95) is None
 
 
 def test_report_from_tiny_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -38,7 +42,7 @@ def test_report_from_tiny_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str
     out = tmp_path / "results"
     assert main(["--runs", str(runs), "--episodes", "2", "--out", str(out), "--header", "# test"]) == 0
     table = (out / "agents.md").read_text()
-    assert table.startswith("# test") and "| PPO (2 seeds) |" in table
+    assert table.startswith("# test") and "| PPO (2 seeds) |" in table and "wall-clock to success" in table
     for name in ("expert", "random", "zero"):
         assert f"| {name} |" in table
     data = json.loads((out / "agents.json").read_text())

@@ -21,7 +21,12 @@ from cavity_env.envs.vector import CavityReachVectorEnv
 SAME = AutoresetMode.SAME_STEP
 """The adapter's mode (SB3's VecEnv is same-step)."""
 
-KWARGS = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "episode.max_steps": 4}
+KWARGS = {
+    "probes.max_force_n": 1e6,
+    "goal.force_fraction_range": [0.0, 0.0],
+    "goal.min_goal_m": 0.0,
+    "episode.max_steps": 4,
+}
 """Four-step episodes in which a full push (1 MN) diverges: terminations and truncations both occur."""
 
 

@@ -176,6 +176,19 @@ def test_planner_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert "| expert (least squares) |" in md and "| gradient (L-BFGS-B, torch) |" in md
 
 
+def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The criterion study: one scene's row; doing nothing reaches no goal under the scene's criterion."""
+    from benchmarks.agents.goals import main
+
+    out = _quick(main, tmp_path)
+    assert (
+        "| sphere | 1 mm and 0.25 x the goal; goals under 1 mm drawn again |"
+        in (out / "goals.md").read_text()
+    )
+    (row,) = _csv(out / "goals.csv")
+    assert float(row["zero_success"]) == 0.0 and float(row["goal_p5_mm"]) >= float(row["min_goal_mm"])
+
+
 def test_quick_refuses_committed_results(tmp_path: Path) -> None:
     """--quick into a committed results folder is an error; elsewhere it writes where it is told."""
     import argparse
@@ -216,6 +229,7 @@ ENTRY_POINTS = (
     "benchmarks.material",
     "benchmarks.agents.run_benchmark",
     "benchmarks.agents.planner",
+    "benchmarks.agents.goals",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
 )

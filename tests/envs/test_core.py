@@ -50,7 +50,9 @@ def test_batched_action_errors_name_env_and_element() -> None:
 
 def test_one_diverging_env_leaves_the_others_untouched() -> None:
     """Only the env that diverged is flagged and terminated; its neighbours step as they would alone."""
-    task = make(**{"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0]}).task
+    task = make(
+        **{"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "goal.min_goal_m": 0.0}
+    ).task
     batch = core.new_batch(task, 3)
     core.reset(task, batch, range(3), [seeding.np_random(s)[0] for s in (0, 1, 2)])
     action = np.zeros((3, task.action_dim))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cavity_env import RL_SCENES
 from cavity_env.envs import core
 from cavity_env.envs import task as T
 from cavity_env.scene import SceneError
@@ -56,3 +57,38 @@ def test_physics_dtype_changes_precision_not_episodes(scenario: str) -> None:
         # the same float32 settling of the same forces; only the last bit of a displacement may differ
         np.testing.assert_allclose(obs_narrow["desired_goal"], obs_wide["desired_goal"], rtol=1e-6, atol=1e-6)
         np.testing.assert_array_equal(obs_wide["observation"], obs_narrow["observation"])  # at rest
+
+
+def _draws(scenario: str, n: int, **overrides: object) -> tuple[T.GoalTask, np.ndarray]:
+    task = make(scenario, **overrides).task
+    episodes = task.sample_episodes([np.random.default_rng(500 + i) for i in range(n)])
+    return task, np.asarray(episodes.desired)
+
+
+def test_goals_too_small_to_tell_from_rest_are_drawn_again() -> None:
+    """With ``[goal] min_goal_m``, every goal's RMS displacement reaches it; an env whose first draw
+    already did keeps exactly that goal (its generator is not touched again), the others draw anew."""
+    least = 0.002  # about the sphere's 25th percentile: several of 24 first draws fall below
+    task, free = _draws("sphere", 24, **{"goal.min_goal_m": 0.0})
+    _, checked = _draws("sphere", 24, **{"goal.min_goal_m": least})
+    first = task.goal_size_m(free)
+    small = first < least
+    assert 2 <= small.sum() < 20
+    assert np.all(task.goal_size_m(checked) >= least)
+    np.testing.assert_array_equal(checked[~small], free[~small])
+    assert not np.any(np.all(checked[small] == free[small], axis=-1))
+
+
+def test_a_floor_no_goal_reaches_is_refused_naming_the_key() -> None:
+    with pytest.raises(SceneError, match=r"\[goal\] min_goal_m = 1: 2 of 2 goals stayed below it"):
+        _draws("sphere", 2, **{"goal.min_goal_m": 1.0})
+
+
+@pytest.mark.parametrize("scenario", RL_SCENES)
+def test_no_shipped_goal_is_reached_at_rest(scenario: str) -> None:
+    """The shipped reach scenes' criterion: staying at rest reaches no sampled goal."""
+    task, desired = _draws(scenario, 16)
+    rest = np.zeros_like(desired)
+    error = task.goal_error_m(rest, desired)
+    assert task.scene.goal.success_fraction > 0.0 and task.scene.goal.min_goal_m > 0.0
+    assert not task.is_success(error, np.zeros(error.shape, bool), desired).any()

@@ -28,6 +28,7 @@ GAVE_UP = {
     "simulation.options": {"max_steps": 2, "rtol": 1e-9, "atol": 1e-12},
     "probes.max_force_n": 50.0,
     "goal.force_fraction_range": [0.0, 0.0],
+    "goal.min_goal_m": 0.0,
 }
 """An adaptive scheme allowed two internal steps: at rest it needs one, a 50 N push far more."""
 
@@ -71,7 +72,9 @@ def test_an_integrator_that_gives_up_ends_that_env_alone() -> None:
 
 def test_stepping_an_ended_or_never_reset_env_is_an_error_that_says_so() -> None:
     """Before the first reset and after termination: ResetNeeded, and nothing changes."""
-    env = CavityReachEnv(overrides={"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0]})
+    env = CavityReachEnv(
+        overrides={"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "goal.min_goal_m": 0.0}
+    )
     with pytest.raises(ResetNeeded, match="not reset yet"):
         env.step(np.zeros(2, dtype=np.float32))
     env.reset(seed=0)

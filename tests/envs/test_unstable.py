@@ -10,12 +10,13 @@ from cavity_env.envs import REWARD_TERMS
 
 from .conftest import make
 
-HUGE_FORCE = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0]}
+HUGE_FORCE = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "goal.min_goal_m": 0.0}
 """Goals at rest (so goal sampling is fine), but a full push of 1 MN tears the mesh apart."""
 HUGE_DT = {
     "simulation.dt_s": 0.02,
     "simulation.allow_unstable_dt": True,
     "goal.force_fraction_range": [0.0, 0.0],
+    "goal.min_goal_m": 0.0,
 }
 """Five times the stable RK4 step: the exact rest state survives, any force explodes."""
 
@@ -55,7 +56,9 @@ def test_goal_sampling_divergence_is_a_clear_error() -> None:
 
 def test_observation_out_of_bounds_counts_as_unstable() -> None:
     """A state whose scaled observation would leave the declared Box is treated as diverged."""
-    env = make(**{"goal.displacement_scale_m": 1e-9, "goal.force_fraction_range": [0.0, 0.0]})
+    env = make(
+        **{"goal.displacement_scale_m": 1e-9, "goal.force_fraction_range": [0.0, 0.0], "goal.min_goal_m": 0.0}
+    )
     env.reset(seed=0)
     obs, _, terminated, _, info = env.step(np.ones(2, dtype=np.float32))
     assert info["unstable"] and terminated

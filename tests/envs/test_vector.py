@@ -22,7 +22,7 @@ from cavity_env.envs.vector import CavityReachVectorEnv
 SHORT = {"episode.max_steps": 4}
 """Four-step episodes: a few steps cover several resets."""
 
-HUGE_FORCE = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0]}
+HUGE_FORCE = {"probes.max_force_n": 1e6, "goal.force_fraction_range": [0.0, 0.0], "goal.min_goal_m": 0.0}
 """Goals at rest; a full push of 1 MN tears the mesh apart, 1e-7 of it (0.1 N) is gentle."""
 
 

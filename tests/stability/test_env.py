@@ -42,7 +42,10 @@ def _episode(env: Any, actions: np.ndarray, seed: int = 0) -> list[dict[str, Any
 def test_a_billion_newtons_ends_the_episode_unstable() -> None:
     """Probes allowed 1e9 N (goals kept tiny so they settle): full push is flagged at the first step,
     with a finite observation and a finite, bounded reward."""
-    env = gym.make("CavityReach-v0", **{"probes.max_force_n": 1e9, "goal.force_fraction_range": [0.0, 1e-9]})
+    env = gym.make(
+        "CavityReach-v0",
+        **{"probes.max_force_n": 1e9, "goal.force_fraction_range": [0.0, 1e-9], "goal.min_goal_m": 0.0},
+    )
     infos = _episode(env, np.ones((5, *env.action_space.shape), dtype=np.float32))
     assert len(infos) == 1 and infos[0]["unstable"]
     env.close()
@@ -97,7 +100,8 @@ def test_any_scene_any_actions_keeps_the_contract(
         "material.ks_shape": 10.0**log_ks_shape,
         "material.total_mass_kg": 10.0**log_mass,
         "probes.max_force_n": 10.0**log_force,
-        "goal.force_fraction_range": [0.0, 0.01],  # goals settle; the actions may still use it all
+        "goal.force_fraction_range": [0.0, 0.01],
+        "goal.min_goal_m": 0.0,  # goals settle; the actions may still use it all
         "simulation.preset": preset,
     }
     try:
@@ -128,6 +132,7 @@ def test_a_step_whose_state_overflows_float32_is_flagged_without_a_warning() -> 
         "material.total_mass_kg": 1e-3,
         "probes.max_force_n": 1.0,
         "goal.force_fraction_range": [0.0, 0.01],
+        "goal.min_goal_m": 0.0,
         "simulation.integrator": "rk4",
         "simulation.dt_s": 0.02 / 405,  # 0.9 x the estimate 5.5e-5 s
         "simulation.substeps": 405,
