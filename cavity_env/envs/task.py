@@ -30,7 +30,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from cavity_env.arrays import BoolArray, FloatArray, IntArray
-from cavity_env.envs import goals, probes
+from cavity_env.envs import fused, goals, probes
 from cavity_env.envs.batch import ReachBatch, shared_fields
 from cavity_env.physics import Control, Simulator
 from cavity_env.physics import probes as physics_probes
@@ -281,13 +281,12 @@ class GoalTask:
         if arr.shape != expected:
             raise ValueError(f"action: shape {arr.shape}, expected {expected} ({self.action_layout()})")
         values = arr.astype(np.float64).reshape(-1, dim)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            b, i = (int(j) for j in np.argwhere(bad)[0])
+        clipped, flag, first_bad = fused.clip_unit(values)  # np.clip's values, one compiled pass
+        if first_bad >= 0:
+            b, i = divmod(int(first_bad), dim)
             where = f"action[{i}]" if batch is None else f"action[{b}, {i}]"
             raise ValueError(f"{where} ({self.component_name(i)}) = {float(values[b, i])}: must be finite")
-        clipped = np.clip(values, -1.0, 1.0)
-        return clipped, np.any(clipped != values, axis=1)
+        return clipped, flag
 
     def action_layout(self) -> str:
         """The action's layout in words, for error messages."""
@@ -503,18 +502,83 @@ class Task(GoalTask):
         return self.observe(rest.x, rest.v, episodes.sites, batch.forces[idx])
 
     def act(self, batch: Any, action: FloatArray) -> StepValues:
-        """Probe forces from clipped actions, spread over their patches as external forces."""
-        forces = self.probe_forces(batch.frames, action)
-        f_ext = physics_probes.vertex_forces(batch.weights, forces)
+        """Probe forces from clipped actions, spread over their patches as external forces.
+
+        :meth:`probe_forces` and :func:`~cavity_env.physics.probes.vertex_forces` in one compiled
+        call (:func:`cavity_env.envs.fused.probe_step`, the same values)."""
+        spec = self.scene.probes
+        forces, f_ext = fused.probe_step(
+            batch.frames,
+            action,
+            batch.weights,
+            spec.mode == "push",
+            spec.max_force_n,
+            spec.friction_coefficient,
+        )
         return StepValues(Control(f_ext), {"forces": forces})
 
     def observe_step(self, new: State, batch: Any, step: StepValues) -> FloatArray:
-        """:meth:`observe` of the new state with the step's probe forces."""
-        return self.observe(new.x, new.v, batch.sites, step.values["forces"])
+        """:meth:`observe` of the new state with the step's probe forces (its compiled twin,
+        :func:`cavity_env.envs.fused.reach_observe`: the same values)."""
+        result: FloatArray = fused.reach_observe(
+            new.x,
+            new.v,
+            self.markers,
+            self.marker_rest,
+            self._observe_scales,
+            self.site_positions,
+            self.normals,
+            batch.sites,
+            step.values["forces"],
+            self.scene.probes.max_force_n,
+        )
+        return result
 
     def evaluate_step(self, batch: Any, step: StepValues, unstable: BoolArray) -> Evaluation:
-        """:meth:`evaluate` with the step's probe forces."""
-        return self.evaluate(batch.achieved, batch.desired, step.values["forces"], unstable, batch.hold)
+        """:meth:`evaluate` with the step's probe forces (its compiled twin,
+        :func:`cavity_env.envs.fused.reach_evaluate`: the same values)."""
+        values, success, held, terminated = fused.reach_evaluate(
+            batch.achieved,
+            batch.desired,
+            step.values["forces"],
+            unstable,
+            batch.hold,
+            self._evaluate_par,
+            self.scene.episode.hold_steps,
+        )
+        return Evaluation(
+            terms=dict(zip(REWARD_TERMS, values[2:6], strict=True)),
+            reward=values[6],
+            success=success,
+            goal_error_m=values[0],
+            effort=values[1],
+            hold=held,
+            terminated=terminated,
+        )
+
+    @cached_property
+    def _observe_scales(self) -> FloatArray:
+        """``(length_scale_m, velocity_scale)`` in the model dtype, as NumPy rounds the Python scalars
+        of :meth:`observe` against the model's arrays."""
+        return np.array([self.length_scale_m, self.velocity_scale], dtype=self.model.float_dtype)
+
+    @cached_property
+    def _evaluate_par(self) -> FloatArray:
+        """The scene's numbers :func:`cavity_env.envs.fused.reach_evaluate` takes, float64."""
+        goal, w = self.scene.goal, self.scene.reward
+        return np.array(
+            [
+                self.length_scale_m,
+                goal.success_threshold_m,
+                goal.success_fraction,
+                -w.goal_distance_weight,
+                w.success_bonus,
+                -w.unstable_penalty,
+                -w.effort_weight,
+                self.scene.probes.max_force_n,
+            ],
+            dtype=np.float64,
+        )
 
     # -- episodes -------------------------------------------------------------------------------
     def sample_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Episodes:
@@ -641,9 +705,9 @@ def observation_layout(task: GoalTask) -> dict[str, slice]:
 
 
 def in_bounds(values: FloatArray) -> BoolArray:
-    """Per-row test that every component is finite and within ``OBS_LIMIT``, (B,)."""
-    with np.errstate(invalid="ignore"):
-        return np.all(np.abs(values) <= OBS_LIMIT, axis=1)
+    """Per-row test that every component of ``values`` (B, D) is finite and within ``OBS_LIMIT``, (B,)."""
+    result: BoolArray = fused.rows_in_bounds(np.asarray(values), OBS_LIMIT)
+    return result
 
 
 def total_reward(terms: Mapping[str, FloatArray]) -> FloatArray:
