@@ -53,7 +53,7 @@ RESET_INFO_KEYS = ("is_success", "goal_error_m", "shape_error", "volume_ratio", 
 
 def info_keys(task: T.GoalTask) -> tuple[str, ...]:
     """Keys of ``task``'s per-step info arrays: its reward terms, the shared keys, then its own."""
-    return (*(f"reward_{name}" for name in task.reward_names), *SHARED_INFO_KEYS, *task.extra_info_keys)
+    return (*task.reward_keys, *SHARED_INFO_KEYS, *task.extra_info_keys)
 
 
 def new_batch(task: T.GoalTask, size: int) -> Any:
@@ -66,15 +66,15 @@ def new_batch(task: T.GoalTask, size: int) -> Any:
 def _commit(
     task: T.GoalTask,
     batch: Batch,
-    ok: BoolArray,
+    bad: BoolArray,
     new: State,
     inspection: Inspection,
     values: dict[str, NDArray[Any]],
     obs: NDArray[np.float32],
 ) -> None:
-    """Adopt the new state, its diagnostics, the step's values and observation of the envs in ``ok``;
-    the others keep their last."""
-    if ok.all():  # the common case: take the fresh arrays as they are (no masked copies)
+    """Adopt the new state, its diagnostics, the step's values and observation of the envs not in
+    ``bad``; those keep their last."""
+    if not bad.any():  # the common case: take the fresh arrays as they are (no masked copies)
         batch.physics = new
         batch.shape_error = inspection.shape_error
         batch.volume_ratio = inspection.volume_ratio
@@ -83,6 +83,7 @@ def _commit(
         batch.obs = obs
         batch.achieved = obs[:, : task.goal_dim].copy()  # the observation starts with the achieved goal
         return
+    ok = ~bad
     batch.physics.x[ok] = new.x[ok]
     batch.physics.v[ok] = new.v[ok]
     batch.shape_error[ok] = inspection.shape_error[ok]
@@ -188,17 +189,23 @@ def step_batch(
         new, gave_up = advance_isolated(task, batch.physics, step.control)
         obs = task.observe_step(new, batch, step)
         inspection = task.simulator.inspect(new)
-        bad = inspection.unstable | ~T.in_bounds(obs) | gave_up | task.refused(step)
+        bad = inspection.unstable | ~T.in_bounds(obs)
+        refused = task.refused(step)
+        if refused is not False:
+            bad |= refused
+        if gave_up.any():
+            bad |= gave_up
         obs32 = obs.astype(np.float32)  # a diverged env's values overflow float32 here; never committed
-    _commit(task, batch, ~bad, new, inspection, step.values, obs32)
+    _commit(task, batch, bad, new, inspection, step.values, obs32)
     batch.unstable |= bad
 
     outcome = task.evaluate_step(batch, step, bad)
     batch.hold = outcome.hold
+    terms = outcome.terms
     out: dict[str, NDArray[Any]] = {
         "reward": outcome.reward,
         "terminated": outcome.terminated,
-        **{f"reward_{name}": value for name, value in outcome.terms.items()},
+        **{key: terms[name] for name, key in zip(task.reward_names, task.reward_keys, strict=True)},
         "is_success": outcome.success,
         "goal_error_m": outcome.goal_error_m,
         "shape_error": batch.shape_error.copy(),
@@ -206,7 +213,7 @@ def step_batch(
         "unstable": bad,
         "action_clipped": np.asarray(clipped, dtype=bool),
         "action_effort": outcome.effort,
-        "hold_count": batch.hold.copy(),
+        "hold_count": outcome.hold.copy(),
         **outcome.extra,
     }
     return out

@@ -139,6 +139,8 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
         self.action_space = T.action_space(self.task)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.task.scene.simulation.control_dt_s)}
         self._batch = core.new_batch(self.task, 1)
+        self._info_keys = core.info_keys(self.task)
+        """The step info's keys (a task at another material scale has the same)."""
         self._renderer: Any = None
         self._steps = 0
         self._ended: str | None = "not reset yet"
@@ -209,7 +211,7 @@ class CavityReachEnv(gym.Env[ObsDict, np.ndarray]):
             raise ResetNeeded(f"{type(self).__name__}.step(): {self._ended}; call reset() first")
         clipped, flag = self.task.check_action(action)
         out = core.step_batch(self.task, self._batch, clipped, flag)
-        info = {key: out[key][0].item() for key in core.info_keys(self.task)}
+        info = {key: out[key].item() for key in self._info_keys}  # (1,) arrays -> Python scalars
         self._steps += 1
         terminated = bool(out["terminated"][0])
         if terminated:

@@ -236,6 +236,11 @@ class GoalTask:
         raise NotImplementedError
 
     @cached_property
+    def reward_keys(self) -> tuple[str, ...]:
+        """``reward_<name>`` of each reward term, in :attr:`reward_names` order (the step info's keys)."""
+        return tuple(f"reward_{name}" for name in self.reward_names)
+
+    @cached_property
     def velocity_scale(self) -> float:
         """Factor turning a velocity (m/s) into length-scale units per control period."""
         return self.scene.simulation.control_dt_s / self.length_scale_m
