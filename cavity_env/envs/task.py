@@ -5,7 +5,9 @@ simulators, markers, probe candidates, scales) and the task's logic, written onc
 ``(B, ...)``: :meth:`Task.sample_episodes` (probe sites and a reachable goal per env),
 :meth:`Task.observe`, :meth:`Task.probe_forces` and :meth:`Task.evaluate` (reward terms, success,
 hold and termination, computed once per step). The batch core (:mod:`cavity_env.envs.core`) runs
-the physics and calls these; the single env runs it at B = 1, the vector env at B = num_envs.
+the physics and calls these; the single env runs it at B = 1, the vector env at B = num_envs. The
+step hooks run the reach task's arithmetic through compiled twins (:mod:`cavity_env.envs.fused`),
+bit for bit these NumPy methods, which stay the definitions.
 
 Scaling (all observations order 1, float32):
 
