@@ -253,7 +253,7 @@ def reach_evaluate(achieved, desired, forces, unstable, hold, par, hold_limit): 
         effort = (0.0 + pairwise_sum(per_probe, 0, k)) / k
         ok = err < threshold
         if fraction > 0.0:
-            ok = ok and err < fraction * _goal_error(desired, None, e, length, per_marker)
+            ok = ok and err <= fraction * _goal_error(desired, None, e, length, per_marker)
         ok = ok and not unstable[e]
         distance_term = neg_distance * err / threshold
         effort_term = neg_effort * effort

@@ -129,6 +129,9 @@ def test_reach_evaluate_is_task_evaluate(task: Any) -> None:
     # near the goal (some inside the threshold, some within the success fraction of its size), or far
     near = desired + (spread(rng, (b, g)) * threshold * rng.uniform(0, 2, (b, 1))).astype(np.float32)
     achieved = np.where(rng.random((b, 1)) < 0.7, near, spread(rng, (b, g))).astype(np.float32)
+    desired[:2] = achieved[:2] = (
+        0.0  # a goal at rest, reached at rest (HER's relabelling; <= on the fraction)
+    )
     forces = spread(rng, (b, k, 3))
     unstable = rng.random(b) < 0.2
     hold = rng.integers(0, 4, b)
@@ -137,6 +140,7 @@ def test_reach_evaluate_is_task_evaluate(task: Any) -> None:
     got = task.evaluate_step(batch, step, unstable)
     expected = task.evaluate(achieved, desired, forces, unstable, hold)
     assert got.success.any() and not got.success.all() and got.terminated.any()
+    assert np.array_equal(got.success[:2], ~unstable[:2])
     for name in ("reward", "success", "goal_error_m", "effort", "hold", "terminated"):
         assert same(getattr(got, name), getattr(expected, name)), name
     assert list(got.terms) == list(expected.terms)
