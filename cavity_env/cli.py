@@ -493,11 +493,12 @@ def _cache_counts() -> tuple[int, int]:
 def warmup_variants() -> list[tuple[str, Callable[[], None]]]:
     """(label, run) of every compiled kernel variant this process can reach: the physics kernel per
     dtype and layout (the schemes share one compiled loop; each is run), the inspection pass (serial and
-    threaded), the probe force spread and the renderer, on small models of the shipped sphere."""
+    threaded), the reach step's compiled arithmetic per dtype, the probe force spread and the renderer, on
+    small models of the shipped sphere."""
     import numba
     import numpy as np
 
-    from cavity_env.envs.core import new_batch
+    from cavity_env.envs.core import new_batch, step_batch
     from cavity_env.envs.render import Renderer
     from cavity_env.envs.task import Task
     from cavity_env.physics import Control, Simulator, kernels
@@ -550,6 +551,14 @@ def warmup_variants() -> list[tuple[str, Callable[[], None]]]:
     def draw() -> None:
         Renderer(task, 64, 64).draw(new_batch(task, 1), 0, step=0)
 
+    for dtype, scene in built.items():
+
+        def reach_step(scene: Any = scene) -> None:
+            task = Task.from_built(scene)
+            batch = new_batch(task, 1)
+            step_batch(task, batch, *task.check_action(np.zeros((1, task.action_dim)), batch=1))
+
+        variants.append((f"reach step {dtype} (action check, probe forces, observation, reward)", reach_step))
     variants += [("probe force spread", probe_spread), ("render frame", draw)]
     return variants
 

@@ -265,6 +265,7 @@ def test_warmup_covers_every_kernel_variant() -> None:
         assert any("scalar layout, one env" in label for label in ours)
         assert any("lanes layout" in label for label in ours)
         assert any(label.startswith("inspect") for label in ours)
+        assert any(label.startswith("reach step") for label in ours)
         assert all(
             "rk4" in label and "explicit_euler" in label for label in ours if label.startswith("advance")
         )

@@ -36,6 +36,7 @@ from cavity_env.envs import fused, goals, probes
 from cavity_env.envs.batch import ReachBatch, shared_fields
 from cavity_env.physics import Control, Simulator
 from cavity_env.physics import probes as physics_probes
+from cavity_env.physics.kernels import notify_compile
 from cavity_env.physics.model import Model, State
 from cavity_env.scene import BuiltScene, Scene, build_model, build_scene, load_scene
 from cavity_env.scene.errors import SceneError
@@ -323,6 +324,7 @@ class GoalTask:
         if arr.shape != expected:
             raise ValueError(f"action: shape {arr.shape}, expected {expected} ({self.action_layout()})")
         values = arr.astype(np.float64).reshape(-1, dim)
+        notify_compile(fused.clip_unit, (values,), None)  # a first call that compiles says so
         clipped, flag, first_bad = fused.clip_unit(values)  # np.clip's values, one compiled pass
         if first_bad >= 0:
             b, i = divmod(int(first_bad), dim)
@@ -553,7 +555,7 @@ class Task(GoalTask):
         :meth:`probe_forces` and :func:`~cavity_env.physics.probes.vertex_forces` in one compiled
         call (:func:`cavity_env.envs.fused.probe_step`, the same values)."""
         spec = self.scene.probes
-        forces, f_ext = fused.probe_step(
+        args = (
             batch.frames,
             action,
             batch.weights,
@@ -561,12 +563,14 @@ class Task(GoalTask):
             spec.max_force_n,
             spec.friction_coefficient,
         )
+        notify_compile(fused.probe_step, args, batch.weights.dtype.char)
+        forces, f_ext = fused.probe_step(*args)
         return StepValues(Control(f_ext), {"forces": forces})
 
     def observe_step(self, new: State, batch: Any, step: StepValues) -> FloatArray:
         """:meth:`observe` of the new state with the step's probe forces (its compiled twin,
         :func:`cavity_env.envs.fused.reach_observe`: the same values)."""
-        result: FloatArray = fused.reach_observe(
+        args = (
             new.x,
             new.v,
             self.markers,
@@ -578,12 +582,14 @@ class Task(GoalTask):
             step.values["forces"],
             self.scene.probes.max_force_n,
         )
+        notify_compile(fused.reach_observe, args, new.x.dtype.char)
+        result: FloatArray = fused.reach_observe(*args)
         return result
 
     def evaluate_step(self, batch: Any, step: StepValues, unstable: BoolArray) -> Evaluation:
         """:meth:`evaluate` with the step's probe forces (its compiled twin,
         :func:`cavity_env.envs.fused.reach_evaluate`: the same values)."""
-        values, success, held, terminated = fused.reach_evaluate(
+        args = (
             batch.achieved,
             batch.desired,
             step.values["forces"],
@@ -592,6 +598,8 @@ class Task(GoalTask):
             self._evaluate_par,
             self.scene.episode.hold_steps,
         )
+        notify_compile(fused.reach_evaluate, args, batch.achieved.dtype.char)
+        values, success, held, terminated = fused.reach_evaluate(*args)
         return Evaluation(
             terms=dict(zip(REWARD_TERMS, values[2:6], strict=True)),
             reward=values[6],
@@ -752,7 +760,9 @@ def observation_layout(task: GoalTask) -> dict[str, slice]:
 
 def in_bounds(values: FloatArray) -> BoolArray:
     """Per-row test that every component of ``values`` (B, D) is finite and within ``OBS_LIMIT``, (B,)."""
-    result: BoolArray = fused.rows_in_bounds(np.asarray(values), OBS_LIMIT)
+    args = (np.asarray(values), OBS_LIMIT)
+    notify_compile(fused.rows_in_bounds, args, args[0].dtype.char)
+    result: BoolArray = fused.rows_in_bounds(*args)
     return result
 
 

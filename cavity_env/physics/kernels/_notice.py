@@ -19,7 +19,7 @@ import sys
 from collections.abc import Hashable
 from typing import Any
 
-MESSAGE = "cavity-env: compiling the physics kernels (first use: up to a minute; cached on disk afterwards)"
+MESSAGE = "cavity-env: compiling the numba kernels (first use: up to a minute; cached on disk afterwards)"
 
 _state: dict[str, Any] = {"printed": False, "seen": set()}
 
