@@ -21,6 +21,36 @@ from cavity_env.envs.task import observation_layout
 from cavity_env.envs.tools import ToolTask
 
 
+def tool_positions(task: ToolTask, observation: FloatArray) -> FloatArray:
+    """The tools' tip centres (T, 3), m, from a flat observation (6 M + 9 T,)."""
+    scaled = np.asarray(observation[observation_layout(task)["tool_position"]], np.float64)
+    return scaled.reshape(task.n_tools, 3) * task.bounding_radius + task.centroid
+
+
+def decode_tool_sites(task: ToolTask, observation: FloatArray) -> IntArray:
+    """Each tool's touch site (T,), int64, from an episode's first observation: the candidate whose
+    rest normal line passes closest to the tool's start, with the tool outside, above it."""
+    x, n = task.geometry.rest_positions[task.candidates], task.normals[task.candidates]
+    sites = []
+    for p in tool_positions(task, observation):
+        d = p - x
+        off_line = d - (d * n).sum(axis=1, keepdims=True) * n
+        ahead = (d * n).sum(axis=1) > 0.0  # the tool is outside, above the site
+        score = np.where(ahead, np.linalg.norm(off_line, axis=1), np.inf)
+        sites.append(int(task.candidates[int(np.argmin(score))]))
+    return np.asarray(sites, np.int64)
+
+
+def reporting_markers(task: ToolTask) -> IntArray:
+    """The marker (index into ``task.markers``) that reports each vertex's displacement, (N,), int64:
+    the vertex itself where it is a marker, else the nearest marker at rest."""
+    rest = task.geometry.rest_positions
+    marker_index = np.full(task.model.n_vertices, -1, np.int64)
+    marker_index[task.markers] = np.arange(task.n_markers)
+    nearest = np.argmin(np.linalg.norm(rest[:, None, :] - rest[task.markers][None, :, :], axis=2), axis=1)
+    return np.where(marker_index >= 0, marker_index, nearest)
+
+
 class ToolExpert:
     """Feedback pushing along each tool's approach line (see the module docstring)."""
 
@@ -37,30 +67,16 @@ class ToolExpert:
         self.layout = observation_layout(task)
         rest = task.geometry.rest_positions
         self.rest, self.normals = rest, task.normals
-        marker_index = np.full(task.model.n_vertices, -1, np.int64)
-        marker_index[task.markers] = np.arange(task.n_markers)
-        nearest = np.argmin(np.linalg.norm(rest[:, None, :] - rest[task.markers][None, :, :], axis=2), axis=1)
-        self.marker_of = np.where(marker_index >= 0, marker_index, nearest)
+        self.marker_of = reporting_markers(task)
         """The marker that reports each vertex's displacement (itself, or the nearest marker)."""
         self.sites: IntArray | None = None
 
     def _positions(self, observation: FloatArray) -> FloatArray:
-        task = self.task
-        scaled = np.asarray(observation[self.layout["tool_position"]], np.float64).reshape(task.n_tools, 3)
-        return scaled * task.bounding_radius + task.centroid
+        return tool_positions(self.task, observation)
 
     def reset(self, obs: dict[str, np.ndarray], seed: int = 0) -> None:
         """Find each tool's site: the candidate whose rest normal line passes closest to its start."""
-        start = self._positions(obs["observation"])
-        x, n = self.rest[self.task.candidates], self.normals[self.task.candidates]
-        sites = []
-        for p in start:
-            d = p - x
-            off_line = d - (d * n).sum(axis=1, keepdims=True) * n
-            ahead = (d * n).sum(axis=1) > 0.0  # the tool is outside, above the site
-            score = np.where(ahead, np.linalg.norm(off_line, axis=1), np.inf)
-            sites.append(int(self.task.candidates[int(np.argmin(score))]))
-        self.sites = np.asarray(sites, np.int64)
+        self.sites = decode_tool_sites(self.task, obs["observation"])
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """One action (3 T,) float32 in [-1, 1]."""
