@@ -157,7 +157,8 @@ def tool_section(episodes: int, quick: bool) -> list[str]:
 
     overrides: dict[str, Any] = {"goal.settle_time_s": 0.04, "episode.max_steps": 25} if quick else {}
     env = gym.make("CavityToolReach-v0", scenario="sphere_tool", overrides=overrides)  # with its time limit
-    task = load_task(env.unwrapped.task.scene)  # type: ignore[attr-defined]  (the agents' own copy)
+    # The agents' own copy of the physics, built from the scene alone (the env's state stays hidden).
+    task = load_task(env.unwrapped.task.scene)  # type: ignore[attr-defined]
     planner = ToolGradientPlanner(task)
     policies: dict[str, Any] = {
         "scripted expert (feedback)": ToolExpert(task),
@@ -168,7 +169,8 @@ def tool_section(episodes: int, quick: bool) -> list[str]:
     for seed in range(episodes):
         for name, policy in policies.items():
             obs, _ = env.reset(seed=seed)
-            env.unwrapped.batch.goal_position[:] = np.nan  # type: ignore[attr-defined]  (hidden: poisoned)
+            # The hidden goal configuration is poisoned: a policy that read it would show NaN.
+            env.unwrapped.batch.goal_position[:] = np.nan  # type: ignore[attr-defined]
             t0 = time.perf_counter()
             policy.reset(obs, seed)
             wall = time.perf_counter() - t0
