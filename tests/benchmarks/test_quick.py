@@ -168,12 +168,15 @@ def test_agents_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
 
 
 def test_planner_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
-    """The gradient planner and the least-squares expert plan and hold two episodes each."""
+    """The reach planners plan and hold two sphere episodes each; the tool planner, its first guess and
+    the scripted expert run one sphere_tool episode."""
     pytest.importorskip("torch")
     from benchmarks.agents.planner import main
 
     md = (_quick(main, tmp_path) / "planner.md").read_text()
     assert "| expert (least squares) |" in md and "| gradient (L-BFGS-B, torch) |" in md
+    assert "## Results: sphere_tool" in md and "| gradient (L-BFGS-B, torch contact) |" in md
+    assert "| scripted expert (feedback) |" in md and "| first guess only (no gradient) |" in md
 
 
 def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
