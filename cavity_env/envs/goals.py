@@ -25,6 +25,7 @@ import numpy as np
 from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics import Control, Simulator
 from cavity_env.physics.model import Model
+from cavity_env.scene import BuiltScene
 from cavity_env.scene.schema import SceneError
 from cavity_env.scene.spec import GoalSpec, ProbeSpec, SimulationSpec
 
@@ -89,6 +90,16 @@ def settle_model(model: Model, geometry: Model, goal: GoalSpec) -> Model:
         if candidate.dtype == goal.settle_dtype:
             return candidate
     return replace(geometry, dtype=goal.settle_dtype)
+
+
+def settled_start(built: BuiltScene, settle_model: Model, geometry: Model) -> FloatArray:
+    """The shape the scene settles to with no action over ``[episode] start_settle_s`` from rest (e.g.
+    sagged under gravity onto its support), (N, 3), float64: where its episodes start."""
+    scene = built.scene
+    steps = max(1, round(scene.episode.start_settle_s / scene.simulation.dt_s))
+    sim = built.simulator(settle_model, substeps=steps)
+    what = "settling the start shape with no action ([episode] start_settle_s)"
+    return settle_stages(sim, [(Control(), steps)], scene.source, what, geometry, 1)[0]
 
 
 def settle(sim: Simulator, f_ext: FloatArray, source: str, physics: Model | None = None) -> FloatArray:

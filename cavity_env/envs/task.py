@@ -116,6 +116,11 @@ def task_constants(built: BuiltScene) -> dict[str, Any]:
     scale = scene.goal.displacement_scale_m or 0.1 * geometry.bounding_radius
     settle_model = goals.settle_model(model, geometry, scene.goal)
     settle_steps = goals.settle_steps(scene.goal, scene.simulation)
+    if scene.episode.start_settle_s > 0.0:
+        start = goals.settled_start(built, settle_model, geometry)
+        model, geometry = model.replace(start_positions=start), geometry.replace(start_positions=start)
+        settle_model = goals.settle_model(model, geometry, scene.goal)
+        built = replace(built, model=model)
     return {
         "built": built,
         "markers": goals.marker_vertices(geometry, scene.goal, scene.source),
@@ -253,8 +258,9 @@ class GoalTask:
 
     @cached_property
     def marker_rest(self) -> FloatArray:
-        """Rest positions of the markers, (M, 3), in the model's dtype (gathered once, not per step)."""
-        return self.model.rest_positions[self.markers]
+        """Start positions of the markers (the rest shape, or the settled start of ``[episode]
+        start_settle_s``), (M, 3), in the model's dtype (gathered once, not per step)."""
+        return self.model.start[self.markers]
 
     def observation_parts(self) -> list[tuple[str, int]]:
         """The parts of the ``observation`` vector in order, with their lengths."""

@@ -157,6 +157,9 @@ class Model:
     everywhere. Column 0 also weighs the vertices in the shape-matching fit."""
     anchor: str = "world"
     """Virtual nodes of eq. 3: one of :data:`ANCHORS`."""
+    start_positions: FloatArray | None = None
+    """Positions every state starts from (:meth:`state`), (N, 3), m, e.g. the shape settled under
+    gravity on a support; None: the rest positions. The anchors of eq. 3 stay the rest positions."""
 
     def __post_init__(self) -> None:
         if self.dtype not in _DTYPES:
@@ -175,6 +178,8 @@ class Model:
             checks["edge_scale"] = (self.edge_scale, (np.asarray(self.edges).shape[0], 2))
         if self.vertex_scale is not None:
             checks["vertex_scale"] = (self.vertex_scale, (n, 3))
+        if self.start_positions is not None:
+            checks["start_positions"] = (self.start_positions, (n, 3))
         for name, (arr, shape) in checks.items():
             if np.asarray(arr).shape != shape:
                 raise ValueError(f"Model.{name}: shape {np.asarray(arr).shape}, expected {shape}")
@@ -201,6 +206,10 @@ class Model:
             raise ValueError("Model.mass: every vertex mass must be finite and > 0")
         rest64 = np.asarray(self.rest_positions, dtype=np.float64)
         object.__setattr__(self, "rest_positions", _frozen(self.rest_positions, fdt))
+        if self.start_positions is not None:
+            if not np.all(np.isfinite(np.asarray(self.start_positions, dtype=np.float64))):
+                raise ValueError("Model.start_positions: every position must be finite")
+            object.__setattr__(self, "start_positions", _frozen(self.start_positions, fdt))
         object.__setattr__(self, "faces", _frozen(self.faces, np.int64))
         object.__setattr__(self, "edges", _frozen(self.edges, np.int64))
         rest_length: FloatArray = np.asarray(self.rest_length, dtype=np.float64)
@@ -367,11 +376,16 @@ class Model:
         vals = np.ones(3 * f, dtype=self.float_dtype)
         return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_vertices, 3 * f))
 
+    @property
+    def start(self) -> FloatArray:
+        """The positions every state starts from, (N, 3): ``start_positions``, else the rest positions."""
+        return self.rest_positions if self.start_positions is None else self.start_positions
+
     def state(self, batch_size: int = 1) -> State:
-        """The rest state for ``batch_size`` environments (zero velocity)."""
+        """The start state for ``batch_size`` environments (:attr:`start`, zero velocity)."""
         if batch_size < 1:
             raise ValueError(f"batch_size: {batch_size} must be >= 1")
-        x = np.broadcast_to(self.rest_positions, (batch_size, *self.rest_positions.shape)).copy()
+        x = np.broadcast_to(self.start, (batch_size, *self.rest_positions.shape)).copy()
         return State(x=x, v=np.zeros_like(x))
 
 

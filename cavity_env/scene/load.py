@@ -214,6 +214,7 @@ def check_step_counts(scene: Scene) -> None:
     """
     src, dt = scene.source, scene.simulation.dt_s
     _check_steps(src, "goal", "settle_time_s", scene.goal.settle_time_s, dt, MAX_SETTLE_STEPS)
+    _check_steps(src, "episode", "start_settle_s", scene.episode.start_settle_s, dt, MAX_SETTLE_STEPS)
     press = scene.press
     if press is None:
         return
@@ -285,6 +286,12 @@ def check_scene(scene: Scene) -> None:
             ["support.indices", "support.pin"],
         )
     _check_range(src, "goal", "force_fraction_range", scene.goal.force_fraction_range)
+    if scene.episode.start_settle_s > 0.0 and scene.kind != "reach":
+        raise SceneError(
+            f"{src}: [episode] start_settle_s = {scene.episode.start_settle_s:g}: a settled start is for"
+            f" kind = 'reach' scenes (this one is {scene.kind!r}); set it to 0",
+            ["episode.start_settle_s", "kind"],
+        )
     if scene.kind == "reach" and scene.goal.min_goal_m > 0.0 and scene.goal.force_fraction_range[1] == 0.0:
         raise SceneError(
             f"{src}: [goal] min_goal_m = {scene.goal.min_goal_m:g}: no goal can reach it,"

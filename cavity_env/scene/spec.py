@@ -337,6 +337,15 @@ class EpisodeSpec:
     hold_steps: int = spec(
         0, doc="Terminate after holding success this many steps (0 = never).", ge=0, le=1_000_000
     )
+    start_settle_s: float = spec(
+        0.0,
+        doc="Reach scenes: every episode starts from the shape the scene settles to with no action over"
+        " this time (e.g. sagged under gravity on its support), and goals and marker displacements are"
+        " measured from it (0 = start at the rest shape); at most 1e6 physics steps of dt_s.",
+        unit="s",
+        ge=0.0,
+        le=MAX_TIME_S,
+    )
 
 
 @dataclass(frozen=True)

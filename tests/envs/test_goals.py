@@ -8,7 +8,7 @@ import pytest
 from cavity_env import RL_SCENES
 from cavity_env.envs import core
 from cavity_env.envs import task as T
-from cavity_env.scene import SceneError
+from cavity_env.scene import SceneError, load_scene
 
 from .conftest import SCENARIOS, make
 
@@ -92,3 +92,44 @@ def test_no_shipped_goal_is_reached_at_rest(scenario: str) -> None:
     error = task.goal_error_m(rest, desired)
     assert task.scene.goal.success_fraction > 0.0 and task.scene.goal.min_goal_m > 0.0
     assert not task.is_success(error, np.zeros(error.shape, bool), desired).any()
+
+
+def test_a_model_starts_where_it_is_told_and_keeps_its_anchors() -> None:
+    """``Model.start_positions``: states start there (cast to the model's dtype); the rest shape, the
+    anchors of eq. 3, is unchanged; a wrong shape or a non-finite position is refused."""
+    task = make("sphere").task
+    model = task.model
+    start = model.rest_positions + 1e-3
+    moved = model.replace(start_positions=start)
+    np.testing.assert_array_equal(moved.state(2).x, np.broadcast_to(start, (2, *start.shape)))
+    np.testing.assert_array_equal(moved.rest_positions, model.rest_positions)
+    assert moved.replace(dtype="float32").state(1).x.dtype == np.float32
+    with pytest.raises(ValueError, match="start_positions: shape"):
+        model.replace(start_positions=start[:-1])
+    with pytest.raises(ValueError, match="start_positions: every position must be finite"):
+        model.replace(start_positions=np.full_like(start, np.nan))
+
+
+def test_a_settled_start_is_at_rest_and_goals_are_measured_from_it() -> None:
+    """``[episode] start_settle_s``: the organ free on its table starts settled (its sag under gravity
+    is not part of any goal): the start observation has zero marker displacement, and holding no
+    action leaves it there; without the key it sags by centimetres."""
+    env = make("stomach_on_table")
+    task = env.task
+    assert task.scene.episode.start_settle_s > 0.0 and task.model.start_positions is not None
+    obs, _ = env.reset(seed=0)
+    assert task.goal_size_m(obs["achieved_goal"]) == 0.0
+    for _ in range(5):
+        obs, *_ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    assert task.goal_size_m(obs["achieved_goal"]) < 1e-6  # m
+    sag = float(np.sqrt(((task.model.start - task.model.rest_positions) ** 2).sum(axis=1).mean()))
+    assert sag > 0.005  # the rest shape hangs above the table: it sags by ~16 mm
+
+
+def test_a_settled_start_is_refused_for_the_tool_task() -> None:
+    with pytest.raises(
+        SceneError, match=r"\[episode\] start_settle_s = 1: a settled start is for kind = 'reach'"
+    ):
+        load_scene("sphere_tool", {"episode.start_settle_s": 1.0})
+    with pytest.raises(SceneError, match=r"\[episode\] start_settle_s = 9000.0: needs .* physics steps"):
+        load_scene("sphere", {"episode.start_settle_s": 9000.0})
