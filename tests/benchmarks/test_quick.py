@@ -126,8 +126,11 @@ def test_envs_overhead_quick(tmp_path: Path, committed: dict[Path, float]) -> No
     best = json.loads((out / "envs_overhead.json").read_text())["best"]
     for tree in ("before", "after"):
         r = best[tree]["sphere"]
-        assert 0.0 < r["physics_s"] < r["step_s"]  # the env step costs its physics and then some
-    assert "overhead this tree / this tree" in (out / "envs_overhead.md").read_text()
+        # Both timings measured and finite; no order between them: at 50 steps in one round the
+        # machine's noise exceeds the ~60 us the step adds to its physics (timings belong in benchmarks).
+        assert 0.0 < r["physics_s"] < 1.0 and 0.0 < r["step_s"] < 1.0
+    md = (out / "envs_overhead.md").read_text()
+    assert "overhead this tree / this tree" in md and md.count("| sphere | this tree |") == 2
 
 
 def test_tradeoff_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
