@@ -285,23 +285,22 @@ class GoalTask:
         given = (
             None if sites is None else np.broadcast_to(np.asarray(sites), (len(rngs), *np.shape(sites)[-1:]))
         )
-        for _ in range(MAX_GOAL_DRAWS - 1):
-            small = np.flatnonzero(self.goal_size_m(episodes.desired) < least)
+        for draw in range(1, MAX_GOAL_DRAWS + 1):
+            size = self.goal_size_m(episodes.desired)
+            small = np.flatnonzero(size < least)
             if small.size == 0:
                 return episodes
+            if draw == MAX_GOAL_DRAWS:
+                break
             again = self.draw_episodes([rngs[int(i)] for i in small], None if given is None else given[small])
             for f in fields(episodes):
                 getattr(episodes, f.name)[small] = getattr(again, f.name)
-        small = np.flatnonzero(self.goal_size_m(episodes.desired) < least)
-        if small.size:
-            raise SceneError(
-                f"{self.scene.source}: [goal] min_goal_m = {least:g}: {small.size} of {len(rngs)} goals"
-                f" stayed below it after {MAX_GOAL_DRAWS} draws (their RMS marker displacement, m:"
-                f" {np.round(self.goal_size_m(episodes.desired[small]), 6).tolist()[:4]}); lower it, or"
-                " raise the goal forces or depths",
-                ("goal.min_goal_m",),
-            )
-        return episodes
+        raise SceneError(
+            f"{self.scene.source}: [goal] min_goal_m = {least:g}: {small.size} of {len(rngs)} goals"
+            f" stayed below it after {MAX_GOAL_DRAWS} draws (their RMS marker displacement, m:"
+            f" {np.round(size[small], 6).tolist()[:4]}); lower it, or raise the goal forces or depths",
+            ("goal.min_goal_m",),
+        )
 
     def draw_episodes(self, rngs: Sequence[np.random.Generator], sites: IntArray | None = None) -> Any:
         """One draw of new episodes for ``len(rngs)`` envs (no goal-size check): the task's sampler."""
