@@ -149,19 +149,15 @@ def ppo_row(s: dict[str, Any]) -> dict[str, str]:
         v = [e[key] for e in evals if e[key] is not None]
         return (float(np.mean(v)), t_ci95(v)) if v else (math.nan, 0.0)
 
-    reached = [r["episodes_to_success"] for r in s["ppo"] if r["episodes_to_success"] is not None]
     n = len(s["ppo"])
-    ets = (
-        f"{np.mean(reached):.0f}" + (f" ({len(reached)}/{n} seeds)" if len(reached) < n else "")
-        if reached
-        else f"not reached (0/{n})"
-    )
-    to_target = [r["wall_to_success_s"] for r in s["ppo"] if r.get("wall_to_success_s") is not None]
-    wts = (
-        f"{np.mean(to_target):.0f} s" + (f" ({len(to_target)}/{n} seeds)" if len(to_target) < n else "")
-        if to_target
-        else f"not reached (0/{n})"
-    )
+
+    def to_success(key: str, unit: str = "") -> str:
+        """Mean over the seeds that reached the target of ``key``, saying how many did."""
+        reached = [r[key] for r in s["ppo"] if r.get(key) is not None]
+        if not reached:
+            return f"not reached (0/{n})"
+        return f"{np.mean(reached):.0f}{unit}" + (f" ({len(reached)}/{n} seeds)" if len(reached) < n else "")
+
     wall = [r["train_wall_s"] for r in s["ppo"]]
     cpu = [r["cpu_s"] for r in s["ppo"]]
     rate = [r["env_steps_per_s"] for r in s["ppo"]]
@@ -171,8 +167,8 @@ def ppo_row(s: dict[str, Any]) -> dict[str, str]:
         "error": _pm(*col("goal_error_mm"), 3),
         "effort": _pm(*col("effort"), 3),
         "steps": _pm(*col("steps_to_success"), 1),
-        "episodes": ets,
-        "wall_to_success": wts,
+        "episodes": to_success("episodes_to_success"),
+        "wall_to_success": to_success("wall_to_success_s", " s"),
         "budget": f"{int(np.mean([r['timesteps'] for r in s['ppo']])):,} steps",
         "wall": f"{np.mean(wall):.0f} s ({np.mean(cpu):.0f} CPU s)",
         "rate": f"{np.mean(rate):.0f}",
