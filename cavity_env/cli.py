@@ -137,9 +137,8 @@ def press_release(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
 
     overrides = _overrides(args.set)
     _press_scene(args.scenario, overrides)
-    support = bool(getattr(args, "support", False))
-    result = run_press_release(args.scenario, overrides, backend=args.backend, support=support, log=_log)
-    name = result.setup.name + ("_support" if support else "")
+    result = run_press_release(args.scenario, overrides, backend=args.backend, support=args.support, log=_log)
+    name = result.setup.name + ("_support" if args.support else "")
     csv_path = report.write_timeseries_csv(result, output_file(folder, f"{name}_timeseries.csv"))
     files = {"csv": str(csv_path)}
     if not args.no_plots:
@@ -179,7 +178,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             folder = out_dir("--out", Path("out") / "demo")
         except ArgumentError:  # a read-only checkout, or a file named out: the demo still runs
             folder = Path(tempfile.mkdtemp(prefix="cavity-env-demo-"))
-    args.scenario, args.set, args.no_plots = DEMO_SCENARIO, [], False
+    args.scenario, args.set, args.no_plots, args.support = DEMO_SCENARIO, [], False, False
     print("The paper's experiment: press a supported sphere for 2 s, release, compare both models.")
     press_release(args, folder)
     print(f"outputs (CSV, curves and snapshot PNGs, table) in {folder.resolve()}/")
