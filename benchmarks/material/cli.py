@@ -5,8 +5,13 @@ Refinement: the press_sphere scene (base pinned, a press over the top cap) on ic
 (held to equilibrium: the table shows the largest speed left); the dent is the mean displacement of the
 pressed vertices along the press (as the paper reproduction measures it). ``raw`` keeps the paper's
 per-edge and per-vertex constants; ``per_unit`` spreads the same material per unit area
-(``[material] constants``). Anchor cost: RK4 substeps of the stomach scene, world against
-shape-matched anchors, interleaved in one run (the ratio is what holds on a shared machine).
+(``[material] constants``). Two more views of the same question: the linear response (the press's
+limit as its force goes to zero, solved from the rest stiffness), under the vertex press and under a
+fixed pressure (the force over the smooth cap's area, put on each patch vertex by its area, so that a
+mesh whose cap rows fall elsewhere is not pressed harder), and the dent per newton of the per-unit
+material against the press force, which shows where each mesh leaves the linear regime. Anchor cost:
+RK4 substeps of the stomach scene, world against shape-matched anchors, interleaved in one run (the
+ratio is what holds on a shared machine).
 """
 
 from __future__ import annotations
@@ -34,8 +39,11 @@ from benchmarks.common import (
     write_text,
 )
 from cavity_env.experiments.press_release import press_setup
+from cavity_env.experiments.trace import PressSetup
 from cavity_env.physics import Control, Simulator
-from cavity_env.scene import build_scene, load_scene
+from cavity_env.physics.jacobians import linear_static_response
+from cavity_env.scene import BuiltScene, build_scene, load_scene
+from cavity_env.scene.build import vertex_areas
 
 SUBDIVISIONS = (2, 3, 4)
 """Icosphere levels of the refinement study: 162, 642 and 2562 vertices."""
@@ -45,26 +53,76 @@ CONSTANTS = ("raw", "per_unit")
 AGREEMENT = 0.10
 """The target: dents on every mesh within 10 % of each other (largest over smallest, minus 1)."""
 
+LOADS = ("vertex", "pressure")
+"""How the press is spread: ``force / P`` on each of the P patch vertices (the experiment's press), or
+a fixed pressure, ``force`` over the smooth sphere's cap area, times each patch vertex's area."""
+
+SWEEP_N = (0.005, 0.05, 0.1, 0.2)
+"""Press forces of the per-unit force sweep, N, beside ``--force``."""
+
+
+def _built(level: int, constants: str, anchor: str, force_n: float) -> BuiltScene:
+    """press_sphere on icosphere ``level``: the scene's step where it is stable, else half the estimate
+    (a finer mesh is stiffer per mass)."""
+    overrides = {
+        "mesh.params.subdivisions": level,
+        "material.constants": constants,
+        "material.anchor": anchor,
+        "press.force_n": force_n,
+    }
+    probe = build_scene(load_scene("press_sphere", {**overrides, "simulation.allow_unstable_dt": True}))
+    dt_s = min(probe.scene.simulation.dt_s, 0.5 * probe.stable_dt_s)
+    return build_scene(load_scene("press_sphere", {**overrides, "simulation.dt_s": dt_s}))
+
+
+def press_load(built: BuiltScene, setup: PressSetup, load: str) -> np.ndarray:
+    """The press forces (N, 3) of ``load`` (one of :data:`LOADS`) at the scene's press force."""
+    if load == "vertex":
+        return setup.f_ext()[0]
+    press = built.scene.press
+    assert press is not None
+    radius = float(built.scene.mesh.params["radius_m"])
+    cap_area = press.patch_fraction * 4.0 * np.pi * radius**2  # a cap's area is its height's share
+    area = vertex_areas(built.mesh)
+    f = np.zeros((built.model.n_vertices, 3))
+    f[setup.patch] = (setup.force_n / cap_area) * area[setup.patch, None] * setup.direction
+    return f
+
+
+def linear_dents(subdivisions: Sequence[int], force_n: float) -> list[dict[str, Any]]:
+    """One row per (constants, load, mesh): the dent of the linear response, at ``force_n`` N."""
+    rows: list[dict[str, Any]] = []
+    for constants in CONSTANTS:
+        for load in LOADS:
+            for level in subdivisions:
+                built = _built(level, constants, "world", force_n)
+                setup = press_setup(built, backend="numba")
+                f = press_load(built, setup, load)
+                moved = linear_static_response(built.model, f)[setup.patch] @ setup.direction
+                rows.append(
+                    {
+                        "constants": constants,
+                        "load": load,
+                        "vertices": built.model.n_vertices,
+                        "dent_mm": 1e3 * float(np.mean(moved)),
+                        "total_force_n": float(np.sum(f @ setup.direction)),
+                    }
+                )
+    return rows
+
 
 def dent_under_refinement(
-    subdivisions: Sequence[int], force_n: float, press_s: float, anchor: str
+    subdivisions: Sequence[int],
+    force_n: float,
+    press_s: float,
+    anchor: str,
+    constants: Sequence[str] = CONSTANTS,
 ) -> list[dict[str, Any]]:
     """One row per (constants, mesh): the dent at the end of a held press, and what it took."""
     rows: list[dict[str, Any]] = []
-    for constants in CONSTANTS:
+    for kind in constants:
         for level in subdivisions:
-            overrides = {
-                "mesh.params.subdivisions": level,
-                "material.constants": constants,
-                "material.anchor": anchor,
-                "press.force_n": force_n,
-            }
-            probe = build_scene(
-                load_scene("press_sphere", {**overrides, "simulation.allow_unstable_dt": True})
-            )
-            # the scene's step where it is stable, else half the estimate (a finer mesh is stiffer per mass)
-            dt_s = min(probe.scene.simulation.dt_s, 0.5 * probe.stable_dt_s)
-            built = build_scene(load_scene("press_sphere", {**overrides, "simulation.dt_s": dt_s}))
+            built = _built(level, kind, anchor, force_n)
             setup = press_setup(built, backend="numba")
             model = built.model
             sim = Simulator(model, dt_s=setup.dt_s, substeps=round(press_s / setup.dt_s), integrator="rk4")
@@ -74,22 +132,26 @@ def dent_under_refinement(
             moved = state.x[0, setup.patch] - model.rest_positions[setup.patch]
             dent = float(np.mean(moved @ setup.direction))
             row = {
-                "constants": constants,
+                "constants": kind,
                 "vertices": model.n_vertices,
+                "force_n": force_n,
                 "dent_mm": 1e3 * dent,
                 "max_speed_mm_s": 1e3 * float(np.max(np.linalg.norm(state.v[0], axis=1))),
                 "dt_s": setup.dt_s,
                 "stable_dt_s": built.stable_dt_s,
                 "wall_s": wall,
             }
-            log(f"{constants:8s} {model.n_vertices:5d} vertices: dent {row['dent_mm']:.4g} mm ({wall:.1f} s)")
+            log(
+                f"{kind:8s} {model.n_vertices:5d} vertices, {force_n:g} N:"
+                f" dent {row['dent_mm']:.4g} mm ({wall:.1f} s)"
+            )
             rows.append(row)
     return rows
 
 
-def spread(rows: list[dict[str, Any]], constants: str) -> float:
-    """Largest over smallest dent of one kind of constants, minus 1."""
-    dents = [float(r["dent_mm"]) for r in rows if r["constants"] == constants]
+def spread(rows: list[dict[str, Any]], **match: Any) -> float:
+    """Largest over smallest dent of the rows matching ``match`` (e.g. ``constants="raw"``), minus 1."""
+    dents = [float(r["dent_mm"]) for r in rows if all(r[k] == v for k, v in match.items())]
     return max(dents) / min(dents) - 1.0
 
 
@@ -131,23 +193,61 @@ def anchor_cost(substeps: int, rounds: int) -> list[dict[str, Any]]:
     ]
 
 
-def plot(rows: list[dict[str, Any]], path: Path) -> None:
-    """Dent against vertex count, one line per kind of constants."""
+def plot(
+    rows: list[dict[str, Any]], linear: list[dict[str, Any]], sweep: list[dict[str, Any]], path: Path
+) -> None:
+    """Left: dent against vertex count at the press force, per kind of constants, with the per-unit
+    linear response under a fixed pressure. Right: the per-unit dent per newton against the force."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10.5, 3.8), dpi=120)
     for constants, marker in zip(CONSTANTS, "os", strict=True):
         mine = [r for r in rows if r["constants"] == constants]
-        ax.plot([r["vertices"] for r in mine], [r["dent_mm"] for r in mine], marker=marker, label=constants)
-    ax.set_xscale("log")
-    ax.set_xlabel("vertices")
-    ax.set_ylabel("dent (mm)")
-    ax.set_title("press_sphere: dent under a held press, same constants")
-    ax.legend()
-    ax.grid(True, alpha=0.3)
+        left.plot([r["vertices"] for r in mine], [r["dent_mm"] for r in mine], marker=marker, label=constants)
+    fixed = [r for r in linear if r["constants"] == "per_unit" and r["load"] == "pressure"]
+    left.plot(
+        [r["vertices"] for r in fixed],
+        [r["dent_mm"] for r in fixed],
+        "k--",
+        marker="^",
+        label="per_unit, linear, fixed pressure",
+    )
+    left.set_xscale("log")
+    left.set_yscale("log")
+    meshes = sorted({r["vertices"] for r in rows})
+    left.set_xticks(meshes, [str(n) for n in meshes])
+    left.minorticks_off()
+    left.set_yticks([0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0])
+    left.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    left.set_xlabel("vertices")
+    left.set_ylabel("dent (mm)")
+    left.set_title(f"dent under a held {rows[0]['force_n']:g} N press, same constants", fontsize=9)
+    left.legend(fontsize=7)
+    left.grid(True, alpha=0.3)
+    for vertices in sorted({r["vertices"] for r in sweep}):
+        mine = sorted((r for r in sweep if r["vertices"] == vertices), key=lambda r: r["force_n"])
+        (line,) = right.plot(
+            [r["force_n"] for r in mine],
+            [r["dent_mm"] / r["force_n"] for r in mine],
+            marker="o",
+            label=f"{vertices} vertices",
+        )
+        base = next(
+            r
+            for r in linear
+            if r["vertices"] == vertices and r["constants"] == "per_unit" and r["load"] == "vertex"
+        )
+        right.axhline(base["dent_mm"] / base["total_force_n"], color=line.get_color(), ls=":", lw=1)
+    right.set_xscale("log")
+    right.set_xlabel("press force (N)")
+    right.set_ylabel("dent per newton (mm/N)")
+    right.set_title("per_unit, vertex press (dotted: linear response)", fontsize=9)
+    right.legend(fontsize=7)
+    right.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -170,10 +270,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     levels = SUBDIVISIONS[:2] if args.quick else SUBDIVISIONS
     press_s = 0.2 if args.quick else args.press_s
     refine = dent_under_refinement(levels, args.force, press_s, "world")
+    linear = linear_dents(levels, args.force)
+    sweep = [r for r in refine if r["constants"] == "per_unit"]
+    for force in SWEEP_N[1:2] if args.quick else SWEEP_N:
+        sweep += dent_under_refinement(levels, force, press_s, "world", ("per_unit",))
     matched = dent_under_refinement(levels[-1:], args.force, press_s, "shape_matched")
     cost = anchor_cost(substeps=12 if args.quick else 120, rounds=3 if args.quick else args.rounds)
-    ref_fields = ["constants", "vertices", "dent_mm", "max_speed_mm_s", "dt_s", "stable_dt_s", "wall_s"]
+    ref_fields = [
+        "constants",
+        "vertices",
+        "force_n",
+        "dent_mm",
+        "max_speed_mm_s",
+        "dt_s",
+        "stable_dt_s",
+        "wall_s",
+    ]
     write_csv(out / "material_refinement.csv", refine, ref_fields, decimals=6)
+    write_csv(out / "material_sweep.csv", sweep, ref_fields, decimals=6)
+    write_csv(
+        out / "material_linear.csv",
+        linear,
+        ["constants", "load", "vertices", "dent_mm", "total_force_n"],
+        decimals=6,
+    )
     cost_fields = [
         "anchor",
         "vertices",
@@ -185,7 +305,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "cpu_ratio_to_world",
     ]
     write_csv(out / "material_anchor.csv", cost, cost_fields, decimals=4)
-    plot(refine, out / "material_refinement.png")
+    plot(refine, linear, sweep, out / "material_refinement.png")
+    meshes = sorted({r["vertices"] for r in refine})
+    forces = sorted({r["force_n"] for r in sweep})
     lines = [
         "# Material: mesh independence and shape-matched anchors",
         "",
@@ -209,9 +331,62 @@ def main(argv: Sequence[str] | None = None) -> int:
         ),
         "",
         *(
-            f"- {c}: the dents spread by {100 * spread(refine, c):.1f} % (largest / smallest - 1; target"
+            f"- {c}: the dents spread by {100 * spread(refine, constants=c):.1f} % (largest / smallest - 1;"
+            " target"
             f" {100 * AGREEMENT:.0f} % for per_unit)."
             for c in CONSTANTS
+        ),
+        "",
+        f"## Linear response (the press's limit as its force goes to zero, scaled to {args.force:g} N)",
+        "",
+        "Solved from the rest stiffness (`linear_static_response`). *vertex*: the experiment's press,"
+        " the force shared equally by the patch vertices (the top cap's vertices, which cover a"
+        " different share of the sphere on each mesh); *pressure*: the force over the smooth cap's area"
+        " as a fixed pressure, on each patch vertex by its area (the total force is then the pressure"
+        " times the patch's area on that mesh).",
+        "",
+        *markdown_table(
+            ("constants", "load", *(f"{n} vertices (mm)" for n in meshes), "total force (N)", "spread"),
+            [
+                (
+                    c,
+                    load,
+                    *(f"{r['dent_mm']:.4g}" for r in linear if r["constants"] == c and r["load"] == load),
+                    " / ".join(
+                        f"{r['total_force_n']:.3g}"
+                        for r in linear
+                        if r["constants"] == c and r["load"] == load
+                    ),
+                    f"{100 * spread(linear, constants=c, load=load):.1f} %",
+                )
+                for c in CONSTANTS
+                for load in LOADS
+            ],
+        ),
+        "",
+        "## Dent per newton against the press force (per_unit, vertex press, held to equilibrium)",
+        "",
+        *markdown_table(
+            ("press (N)", *(f"{n} vertices (mm/N)" for n in meshes), "spread"),
+            [
+                (
+                    "0 (linear)",
+                    *(
+                        f"{r['dent_mm'] / r['total_force_n']:.4g}"
+                        for r in linear
+                        if r["constants"] == "per_unit" and r["load"] == "vertex"
+                    ),
+                    f"{100 * spread(linear, constants='per_unit', load='vertex'):.1f} %",
+                ),
+                *(
+                    (
+                        f"{force:g}",
+                        *(f"{r['dent_mm'] / force:.4g}" for r in sweep if r["force_n"] == force),
+                        f"{100 * spread(sweep, force_n=force):.1f} %",
+                    )
+                    for force in forces
+                ),
+            ],
         ),
         "",
         "Shape-matched anchors on the finest mesh, same press: "

@@ -10,6 +10,10 @@ The volume term adds a dense rank-1 stiffness ``-(K / V_t) g g^T`` (g = dV/dx co
 to every other). It is kept apart as ``low_rank = (u, w)`` with ``dfdx_full = dfdx + u w^T`` so the
 matrices stay sparse; :meth:`Jacobians.matvec_x` applies the full operator.
 
+:func:`linear_static_response` solves ``-dfdx u = f`` at rest: the displacement under a small static
+load, the limit that a held press approaches as its force goes to zero (what mesh-independence of the
+material is checked against, without the geometric non-linearity of a finite press).
+
 Units: ``dfdx`` in N/m, ``dfdv`` in N s/m. Rows of pinned vertices are computed like any other
 (``total_force`` does not zero them); the integrator drops them.
 """
@@ -27,7 +31,7 @@ from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS, anchor_positions, enclosed_volume, volume_gradient
 from cavity_env.physics.model import Model
 
-__all__ = ["Jacobians", "block_pattern", "force_jacobians"]
+__all__ = ["Jacobians", "block_pattern", "force_jacobians", "linear_static_response"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,3 +315,45 @@ def force_jacobians(model: Model, x: FloatArray, v: FloatArray, pattern: _Patter
         jv[:n] -= _blocks_of(model.vertex_gamma) * np.eye(3)
     low_rank = _volume(model, pattern, x64, jx) if terms.volume else None
     return Jacobians(pattern, jx, jd, jv, low_rank)
+
+
+def linear_static_response(model: Model, f_ext: FloatArray) -> FloatArray:
+    """Static displacement (N, 3), m, of the rest state under the small load ``f_ext`` (N, 3), N.
+
+    Solves ``-(dF/dx) u = f_ext`` at the rest positions over the free vertices (pinned ones stay): the
+    first-order response, exact as the load goes to zero. The rest state must be an equilibrium
+    without the load (no gravity, no contact) and the model world-anchored (the Jacobian of
+    shape-matched anchors leaves out the fit's derivative, and their rigid motions are free).
+    """
+    n = model.n_vertices
+    if np.shape(f_ext) != (n, 3):
+        raise ValueError(f"linear_static_response: f_ext must be ({n}, 3), got {np.shape(f_ext)}")
+    if model.anchor != "world":
+        raise ValueError(f"linear_static_response: needs world anchors, the model has {model.anchor!r}")
+    import scipy.sparse.linalg as spla
+
+    x = np.asarray(model.rest_positions, dtype=np.float64)
+    jac = force_jacobians(model, x, np.zeros_like(x))
+    free = np.repeat(~np.asarray(model.pinned, dtype=bool), 3)
+    stiffness = -jac.dfdx[free][:, free].tocsc()
+    load = np.asarray(f_ext, dtype=np.float64).reshape(-1)[free]
+    try:
+        lu = spla.splu(stiffness)
+    except RuntimeError as err:  # SuperLU: "Factor is exactly singular"
+        raise ValueError(f"linear_static_response: the rest stiffness is singular ({err})") from err
+    solved = lu.solve(load)
+    if jac.low_rank is not None:  # Sherman-Morrison: (K - u w^T)^-1 f
+        u, w = (part[free] for part in jac.low_rank)
+        k_u = lu.solve(u)
+        solved = solved + k_u * (w @ solved) / (1.0 - w @ k_u)
+        residual = stiffness @ solved - u * (w @ solved) - load
+    else:
+        residual = stiffness @ solved - load
+    if not np.all(np.isfinite(solved)) or np.linalg.norm(residual) > 1e-8 * np.linalg.norm(load):
+        raise ValueError(
+            "linear_static_response: the rest stiffness is singular (nothing holds the organ against"
+            " some motion: pin vertices or turn on the shape-preserving springs)"
+        )
+    out = np.zeros(3 * n)
+    out[free] = solved
+    return out.reshape(n, 3)

@@ -7,7 +7,7 @@ import pytest
 
 from cavity_env.physics import Model, Terms
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS, total_force
-from cavity_env.physics.jacobians import Jacobians, force_jacobians
+from cavity_env.physics.jacobians import Jacobians, force_jacobians, linear_static_response
 from tests.conftest import sphere_model
 
 ONLY = {
@@ -120,3 +120,34 @@ def test_rejects_wrong_shapes() -> None:
     model = sphere_model(1)
     with pytest.raises(ValueError, match=r"must be \(42, 3\)"):
         force_jacobians(model, model.rest_positions[None], np.zeros((1, 42, 3)))
+
+
+@pytest.mark.parametrize("volume", [False, True])
+def test_linear_static_response_is_the_small_load_equilibrium(volume: bool, rng: np.random.Generator) -> None:
+    """``u`` solves the dense system over the free vertices (the volume's rank-1 part included), and
+    ``rest + s u`` is an equilibrium under ``s f`` up to a residual of second order in ``s``."""
+    terms = Terms(surface_springs=True, shape_springs=True, node_damping=True, volume=volume)
+    model = sphere_model(1, pinned=[0, 5], terms=terms, bulk_modulus_pa=5e3)
+    f = rng.standard_normal((model.n_vertices, 3))
+    u = linear_static_response(model, f)
+    assert np.all(u[model.pinned] == 0.0)
+    free = np.repeat(~model.pinned, 3)
+    rest = model.rest_positions
+    dense = force_jacobians(model, rest, np.zeros_like(rest)).dense_dfdx()[np.ix_(free, free)]
+    np.testing.assert_allclose(-dense @ u.reshape(-1)[free], f.reshape(-1)[free], rtol=1e-9, atol=1e-9)
+    residual = []
+    for s in (1e-5, 5e-6):
+        force = total_force(model, (rest + s * u)[None], np.zeros((1, *rest.shape)))[0] + s * f
+        residual.append(float(np.linalg.norm(force[~model.pinned])))
+    assert residual[1] < 0.3 * residual[0]  # second order: halving s quarters it
+    assert residual[0] < 1e-3 * 1e-5 * float(np.linalg.norm(f))
+
+
+def test_linear_static_response_refuses_what_it_cannot_solve() -> None:
+    with pytest.raises(ValueError, match="world anchors"):
+        linear_static_response(sphere_model(1).replace(anchor="shape_matched"), np.zeros((42, 3)))
+    loose = sphere_model(1, terms=Terms(surface_springs=True, shape_springs=False, node_damping=False))
+    with pytest.raises(ValueError, match="singular"):
+        linear_static_response(loose, np.ones((42, 3)))
+    with pytest.raises(ValueError, match=r"must be \(42, 3\)"):
+        linear_static_response(sphere_model(1), np.zeros((1, 42, 3)))

@@ -163,3 +163,28 @@ def test_organ_on_table_rests_on_it_and_runs_in_the_reach_env() -> None:
     for _ in range(3):
         _, reward, _, _, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and not info["unstable"]
+
+
+def _linear_dents(constants: str, load: str) -> list[float]:
+    """The linear dent of press_sphere's top-cap press on 162, 642 and 2562 vertices, m."""
+    from benchmarks.material.cli import press_load
+    from cavity_env.experiments.press_release import press_setup
+    from cavity_env.physics.jacobians import linear_static_response
+
+    dents = []
+    for level in (2, 3, 4):
+        overrides = {"mesh.params.subdivisions": level, "material.constants": constants}
+        built = build_scene(load_scene("press_sphere", {**overrides, "simulation.allow_unstable_dt": True}))
+        setup = press_setup(built, backend="numpy")
+        u = linear_static_response(built.model, press_load(built, setup, load))
+        dents.append(float(np.mean(u[setup.patch] @ setup.direction)))
+    return dents
+
+
+def test_per_unit_material_is_mesh_independent_under_a_fixed_small_pressure() -> None:
+    """Linear regime: a fixed pressure on the top cap dents 162, 642 and 2562 vertices alike (measured
+    0.8 %); the paper's raw constants make the finest mesh nearly ten times stiffer."""
+    per_unit = _linear_dents("per_unit", "pressure")
+    assert max(per_unit) / min(per_unit) - 1 < 0.02
+    raw = _linear_dents("raw", "pressure")
+    assert raw[0] / raw[2] > 5
