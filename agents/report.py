@@ -12,6 +12,12 @@
   excluded) until a periodic evaluation first reached ``--target`` success (mean over the seeds that
   reached it; "not reached" counts are stated);
 * training cost per seed: wall-clock time (evaluations excluded), CPU time, env steps per second;
+* across scenes (the protocol of rliable, Agarwal et al. 2021): the interquartile mean and the mean of
+  the PPO runs' test success over every (scene, seed) run, with 95 % percentile intervals from a
+  stratified bootstrap (runs resampled within each scene). Written here rather than taken from
+  rliable 1.2: it imports ``arch`` 7.2, which fails to import beside pandas 3.1 (a TypeError from
+  pandas' ``deprecate_kwarg``); the IQM itself is scipy's ``trim_mean`` with 25 % cut at each end,
+  as rliable computes it;
 * writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
   (success rate and goal error against env steps, mean over seeds with a min-max band, from the
   periodic evaluations on the first ``eval_episodes`` validation seeds; the reference lines are on
@@ -54,6 +60,68 @@ def t_ci95(values: Any) -> float:
     if v.size < 2:
         return 0.0
     return float(t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+
+
+BOOTSTRAP_REPS = 5000
+"""Resamples of the stratified bootstrap (rliable's default is 50,000; 5,000 puts the interval ends
+within about 1 point of success rate of it here)."""
+
+
+def iqm(scores: Any) -> float:
+    """Interquartile mean: the mean of the middle 50 % of ``scores`` (25 % cut at each end)."""
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.asarray(scores, dtype=np.float64), 0.25, axis=None))
+
+
+def stratified_bootstrap_ci(
+    groups: list[list[float]], statistic: Any, reps: int = BOOTSTRAP_REPS, seed: int = 0
+) -> tuple[float, float]:
+    """95 % percentile interval of ``statistic`` of the pooled scores, resampling each group's scores
+    with replacement within the group (the tasks are fixed, the runs are the sample)."""
+    rng = np.random.default_rng(seed)
+    values = np.empty(reps)
+    arrays = [np.asarray(g, dtype=np.float64) for g in groups]
+    for i in range(reps):
+        values[i] = statistic(np.concatenate([a[rng.integers(0, a.size, a.size)] for a in arrays]))
+    low, high = np.percentile(values, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def aggregate(results: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """IQM and mean of the PPO runs' test success over every (scene, seed), with stratified bootstrap
+    intervals; None with fewer than two scenes that have runs."""
+    groups = {
+        s["scenario"]: [float(r["eval"]["success_rate"]) for r in s["ppo"]] for s in results if s["ppo"]
+    }
+    if len(groups) < 2:
+        return None
+    pooled = [v for g in groups.values() for v in g]
+    out: dict[str, Any] = {"scenes": list(groups), "runs": len(pooled), "bootstrap_reps": BOOTSTRAP_REPS}
+    for name, statistic in (("iqm", iqm), ("mean", np.mean)):
+        low, high = stratified_bootstrap_ci(list(groups.values()), statistic)
+        out[name] = {"value": float(statistic(pooled)), "ci95": [low, high]}
+    return out
+
+
+def aggregate_markdown(agg: dict[str, Any]) -> list[str]:
+    """The across-scenes table of :func:`aggregate`."""
+    lines = [
+        "### Across scenes",
+        "",
+        f"PPO's test success over all {agg['runs']} runs ({', '.join(agg['scenes'])}; every seed), with"
+        f" 95 % stratified bootstrap intervals ({agg['bootstrap_reps']:,} resamples, runs resampled within"
+        " each scene): the interquartile mean (the mean of the middle half of the runs) and the mean.",
+        "",
+        "| statistic | PPO success | 95 % interval |",
+        "|---|---|---|",
+    ]
+    for name, title in (("iqm", "IQM"), ("mean", "mean")):
+        v = agg[name]
+        lines.append(
+            f"| {title} | {100 * v['value']:.0f} % | {100 * v['ci95'][0]:.0f} – {100 * v['ci95'][1]:.0f} % |"
+        )
+    return [*lines, ""]
 
 
 def cached_eval(
@@ -217,6 +285,9 @@ def markdown(results: list[dict[str, Any]], header: str) -> str:
         for row in rows:
             lines.append("| " + " | ".join(row[key] for key, _ in COLUMNS) + " |")
         lines.append("")
+    agg = aggregate(results)
+    if agg is not None:
+        lines += aggregate_markdown(agg)
     return "\n".join(lines)
 
 
@@ -310,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown(results, args.header)
     (out / "agents.md").write_text(table + "\n")
     (out / "agents.json").write_text(json.dumps(_strip(results), indent=1) + "\n")
+    agg = aggregate(results)
+    if agg is not None:
+        (out / "agents_aggregate.json").write_text(json.dumps(agg, indent=1) + "\n")
     plot_curves(results, out / "agents_curve.png")
     print(table)
     return 0
