@@ -229,13 +229,15 @@ def reach_evaluate(achieved, desired, forces, unstable, hold, par, hold_limit): 
     terms in ``REWARD_TERMS`` order and their sum (the reward).
 
     ``par``: length scale, success threshold, success fraction, ``-goal_distance_weight``,
-    ``success_bonus``, ``-unstable_penalty``, ``-effort_weight``, ``max_force_n``.
+    ``success_bonus``, ``-unstable_penalty``, ``-effort_weight``, ``max_force_n``, 1 where the goal
+    distance is scaled by the goal's tolerance (else 0: by the threshold), ``min_goal_m``.
     """
     b = achieved.shape[0]
     m = achieved.shape[1] // 3
     k = forces.shape[1]
     length, threshold, fraction = par[0], par[1], par[2]
     neg_distance, bonus, neg_penalty, neg_effort, max_force = par[3], par[4], par[5], par[6], par[7]
+    by_tolerance, min_goal = par[8] > 0.0, par[9]
     values = np.empty((7, b))
     success = np.empty(b, dtype=np.bool_)
     held = np.empty(b, dtype=np.int64)
@@ -252,10 +254,14 @@ def reach_evaluate(achieved, desired, forces, unstable, hold, par, hold_limit): 
             per_probe[q] = s
         effort = (0.0 + pairwise_sum(per_probe, 0, k)) / k
         ok = err < threshold
+        scale = threshold
         if fraction > 0.0:
-            ok = ok and err <= fraction * _goal_error(desired, None, e, length, per_marker)
+            size = _goal_error(desired, None, e, length, per_marker)
+            ok = ok and err <= fraction * size
+            if by_tolerance:
+                scale = min(threshold, fraction * max(size, min_goal))
         ok = ok and not unstable[e]
-        distance_term = neg_distance * err / threshold
+        distance_term = neg_distance * err / scale
         effort_term = neg_effort * effort
         success_term = bonus * (1.0 if ok else 0.0)
         unstable_term = neg_penalty * (1.0 if unstable[e] else 0.0)

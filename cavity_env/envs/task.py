@@ -420,11 +420,28 @@ class GoalTask:
             ok = ok & (np.asarray(error_m) <= goal.success_fraction * self.goal_size_m(desired))
         return ok & ~np.asarray(unstable, dtype=bool)
 
-    def goal_terms(self, error_m: Any, success: Any, unstable: Any) -> dict[str, FloatArray]:
+    def goal_tolerance_m(self, desired: Any) -> FloatArray:
+        """The RMS marker error a goal (..., 3 M) allows, m: ``success_threshold_m``, or with ``[goal]
+        success_fraction`` f > 0 ``min(success_threshold_m, f * max(goal size, min_goal_m))`` (the
+        floor keeps a relabelled goal at rest, size 0, from dividing by 0)."""
+        goal = self.scene.goal
+        size = self.goal_size_m(desired)
+        if goal.success_fraction == 0.0:
+            return np.full(np.shape(size), goal.success_threshold_m)
+        return np.minimum(goal.success_threshold_m, goal.success_fraction * np.maximum(size, goal.min_goal_m))
+
+    def goal_distance_scale_m(self, desired: Any) -> Any:
+        """What divides the error in the goal_distance term (``[reward] goal_distance_scale``), m."""
+        if self.scene.reward.goal_distance_scale == "tolerance":
+            return self.goal_tolerance_m(desired)
+        return self.scene.goal.success_threshold_m
+
+    def goal_terms(self, error_m: Any, success: Any, unstable: Any, desired: Any) -> dict[str, FloatArray]:
         """The weighted terms every task has, each (...,) float64:
 
-        * ``goal_distance = -goal_distance_weight * error / success_threshold_m``: dense, 1 at the edge
-          of success;
+        * ``goal_distance = -goal_distance_weight * error / scale``, the scale being
+          ``success_threshold_m`` or the ``desired`` goal's tolerance (:meth:`goal_distance_scale_m`):
+          dense, 1 at the edge of success (of every goal, with the tolerance);
         * ``success = success_bonus`` while the goal is reached (``success``, from :meth:`is_success`);
         * ``unstable = -unstable_penalty`` on the step that diverged (bounded).
         """
@@ -432,7 +449,7 @@ class GoalTask:
         err = np.asarray(error_m, dtype=np.float64)
         bad = np.asarray(unstable, dtype=bool)
         return {
-            "goal_distance": -w.goal_distance_weight * err / self.scene.goal.success_threshold_m,
+            "goal_distance": -w.goal_distance_weight * err / self.goal_distance_scale_m(desired),
             "success": w.success_bonus * np.asarray(success, dtype=np.float64),
             "unstable": -w.unstable_penalty * bad.astype(np.float64),
         }
@@ -456,7 +473,7 @@ class GoalTask:
         err = self.goal_error_m(a, d)
         fixed = self.info_terms(info, err.shape)
         unstable = _info_field(info, "unstable", err.shape, bool, False)
-        terms = {**self.goal_terms(err, self.is_success(err, unstable, d), unstable), **fixed}
+        terms = {**self.goal_terms(err, self.is_success(err, unstable, d), unstable, d), **fixed}
         return total_reward({name: terms[name] for name in self.reward_names})
 
     def _goal_array(self, name: str, value: Any) -> FloatArray:
@@ -635,6 +652,8 @@ class Task(GoalTask):
                 -w.unstable_penalty,
                 -w.effort_weight,
                 self.scene.probes.max_force_n,
+                1.0 if w.goal_distance_scale == "tolerance" else 0.0,
+                goal.min_goal_m,
             ],
             dtype=np.float64,
         )
@@ -697,14 +716,19 @@ class Task(GoalTask):
         return per_probe.sum(axis=-1) / per_probe.shape[-1]
 
     def reward_terms(
-        self, error_m: FloatArray, effort_value: FloatArray, unstable: BoolArray, success: BoolArray
+        self,
+        error_m: FloatArray,
+        effort_value: FloatArray,
+        unstable: BoolArray,
+        success: BoolArray,
+        desired: Any,
     ) -> dict[str, FloatArray]:
         """The named reward terms, weighted, each (...,) float64; the reward is their sum.
 
         :meth:`GoalTask.goal_terms` (goal_distance, success, unstable) and
         ``effort = -effort_weight * mean_k (|F_k| / max_force_n)^2``.
         """
-        terms = self.goal_terms(error_m, success, unstable)
+        terms = self.goal_terms(error_m, success, unstable, desired)
         effort = -self.scene.reward.effort_weight * np.asarray(effort_value, dtype=np.float64)
         return {name: effort if name == "effort" else terms[name] for name in self.reward_names}
 
@@ -724,7 +748,7 @@ class Task(GoalTask):
         err = self.goal_error_m(achieved, desired)
         effort_value = self.effort(forces)
         success = self.is_success(err, unstable, desired)
-        terms = self.reward_terms(err, effort_value, unstable, success)
+        terms = self.reward_terms(err, effort_value, unstable, success, desired)
         return self.outcome(terms, err, success, effort_value, unstable, hold)
 
     def info_terms(self, info: Any, shape: tuple[int, ...]) -> dict[str, FloatArray]:

@@ -392,7 +392,7 @@ class ToolTask(T.GoalTask):
         effort, at_limit = step.report["action_effort"], step.report["tool_at_limit"]
         err = self.goal_error_m(batch.achieved, batch.desired)
         success = self.is_success(err, unstable, batch.desired)
-        terms = {**self.goal_terms(err, success, unstable), **self._weighted(effort, excess)}
+        terms = {**self.goal_terms(err, success, unstable, batch.desired), **self._weighted(effort, excess)}
         extra = {
             "tool_force_n": magnitude,
             "unsafe_force": unsafe,

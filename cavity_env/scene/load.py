@@ -299,6 +299,15 @@ def check_scene(scene: Scene) -> None:
             " forces",
             ["goal.min_goal_m", "goal.force_fraction_range"],
         )
+    if scene.reward.goal_distance_scale == "tolerance" and not (
+        scene.goal.success_fraction > 0.0 and scene.goal.min_goal_m > 0.0
+    ):
+        raise SceneError(
+            f"{src}: [reward] goal_distance_scale = 'tolerance': a goal's tolerance needs [goal]"
+            f" success_fraction > 0 and min_goal_m > 0 (they are {scene.goal.success_fraction:g} and"
+            f" {scene.goal.min_goal_m:g}); set them or use 'threshold'",
+            ["reward.goal_distance_scale", "goal.success_fraction", "goal.min_goal_m"],
+        )
     if scene.press is not None and not scene.press.press_s < scene.press.duration_s:
         raise SceneError(
             f"{src}: [press] press_s = {scene.press.press_s}: must be shorter than duration_s ="

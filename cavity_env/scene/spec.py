@@ -313,7 +313,14 @@ class RewardSpec:
     """``[reward]``: weights of the named reward terms."""
 
     goal_distance_weight: float = spec(
-        1.0, doc="Weight of -(RMS goal error / success threshold).", ge=0.0, le=MAX_WEIGHT
+        1.0, doc="Weight of -(RMS goal error / its scale, goal_distance_scale).", ge=0.0, le=MAX_WEIGHT
+    )
+    goal_distance_scale: Literal["threshold", "tolerance"] = spec(
+        "threshold",
+        doc="What divides the RMS goal error in the goal_distance term: 'threshold', [goal]"
+        " success_threshold_m; 'tolerance', the goal's own success tolerance, min(success_threshold_m,"
+        " success_fraction x max(goal size, min_goal_m)), so the term is 1 at the edge of success of every"
+        " goal (needs success_fraction > 0 and min_goal_m > 0).",
     )
     effort_weight: float = spec(
         0.05, doc="Weight of -(mean squared normalised action).", ge=0.0, le=MAX_WEIGHT

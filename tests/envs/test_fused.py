@@ -85,11 +85,16 @@ def test_probe_step_is_action_to_forces_then_vertex_forces(mode: Any, mu: float)
     assert same(f_ext, physics_probes.vertex_forces(weights, expected))
 
 
-@pytest.fixture(scope="module", params=["float64", "float32"])
+@pytest.fixture(
+    scope="module", params=[("float64", "threshold"), ("float32", "threshold"), ("float64", "tolerance")]
+)
 def task(request: Any) -> Any:
-    """The sphere's reach task in each model dtype, with a success fraction and a hold limit."""
+    """The sphere's reach task in each model dtype and goal-distance scale, with a success fraction and
+    a hold limit."""
+    dtype, scale = request.param
     overrides = {
-        "simulation.dtype": request.param,
+        "simulation.dtype": dtype,
+        "reward.goal_distance_scale": scale,
         "goal.success_fraction": 0.5,
         "episode.hold_steps": 3,
     }

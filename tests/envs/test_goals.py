@@ -8,6 +8,7 @@ import pytest
 from cavity_env import RL_SCENES
 from cavity_env.envs import core
 from cavity_env.envs import task as T
+from cavity_env.envs.reach import CavityReachEnv
 from cavity_env.scene import SceneError, load_scene
 
 from .conftest import SCENARIOS, make
@@ -133,3 +134,39 @@ def test_a_settled_start_is_refused_for_the_tool_task() -> None:
         load_scene("sphere_tool", {"episode.start_settle_s": 1.0})
     with pytest.raises(SceneError, match=r"\[episode\] start_settle_s = 9000.0: needs .* physics steps"):
         load_scene("sphere", {"episode.start_settle_s": 9000.0})
+
+
+def test_goal_distance_by_tolerance_is_one_at_the_edge_of_success() -> None:
+    """``goal_distance_scale = 'tolerance'``: an error of exactly a goal's tolerance scores -weight for
+    goals of every size (by the threshold a small goal's edge scores far less), and the step's reward
+    term is the same expression."""
+    overrides = {"reward.goal_distance_scale": "tolerance", "reward.goal_distance_weight": 2.0}
+    env = CavityReachEnv("sphere", overrides=overrides)
+    task = env.task
+    goal = task.scene.goal
+    rng = np.random.default_rng(0)
+    direction = rng.standard_normal((5, task.goal_dim))
+    sizes = np.array([0.0, 0.5e-3, 2e-3, 4e-3, 20e-3])  # below the floor, small, medium, large
+    desired = direction / task.goal_size_m(direction)[:, None] * sizes[:, None]
+    tolerance = task.goal_tolerance_m(desired)
+    floor = np.maximum(sizes, goal.min_goal_m)
+    expected = np.minimum(goal.success_threshold_m, goal.success_fraction * floor)
+    np.testing.assert_allclose(tolerance, expected, rtol=1e-12)
+    off = rng.standard_normal((5, task.goal_dim))
+    achieved = desired + off / task.goal_size_m(off)[:, None] * tolerance[:, None]  # error = tolerance
+    err = task.goal_error_m(achieved, desired)
+    terms = task.goal_terms(err, np.zeros(5, bool), np.zeros(5, bool), desired)
+    np.testing.assert_allclose(terms["goal_distance"], -2.0, rtol=1e-9)
+    plain = CavityReachEnv("sphere", overrides={"reward.goal_distance_weight": 2.0}).task
+    by_threshold = plain.goal_terms(err, np.zeros(5, bool), np.zeros(5, bool), desired)["goal_distance"]
+    assert by_threshold[1] == pytest.approx(-2.0 * tolerance[1] / goal.success_threshold_m)
+    obs, _ = env.reset(seed=3)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    size = float(task.goal_size_m(obs["desired_goal"]))
+    scale = min(goal.success_threshold_m, goal.success_fraction * max(size, goal.min_goal_m))
+    assert info["reward_goal_distance"] == pytest.approx(-2.0 * info["goal_error_m"] / scale, rel=1e-9)
+
+
+def test_goal_distance_by_tolerance_needs_a_tolerance() -> None:
+    with pytest.raises(SceneError, match=r"goal_distance_scale = 'tolerance'.*min_goal_m > 0"):
+        load_scene("sphere", {"reward.goal_distance_scale": "tolerance", "goal.min_goal_m": 0.0})
