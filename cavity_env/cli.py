@@ -590,7 +590,10 @@ def cmd_warmup(args: argparse.Namespace) -> int:
 def _common(p: argparse.ArgumentParser, out: str | None) -> None:
     p.add_argument("--out", default=out, help=f"output folder (default {out or './out/demo'})")
     p.add_argument(
-        "--backend", choices=("auto", "numpy", "numba"), default=None, help="override the scene's backend"
+        "--backend",
+        choices=("auto", "numpy", "numba", "torch"),
+        default=None,
+        help="override the scene's backend (torch: the cavity-env[torch] extra)",
     )
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line of stdout")
 
@@ -676,4 +679,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except USER_ERRORS as err:  # a bad scene, override, mesh file or argument: the user's to fix
+        return report_error("cavity-env", err)
+    except ImportError as err:  # an optional extra that is not installed, named by its message
+        if "cavity-env[" not in str(err):
+            raise
         return report_error("cavity-env", err)

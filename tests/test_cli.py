@@ -302,3 +302,38 @@ def test_warmup_says_so_first_then_loads_the_cache_on_a_second_run() -> None:
     assert all(
         line.endswith(("from the cache", "already loaded")) for line in runs[1].stderr.splitlines()[1:]
     )
+
+
+def test_press_release_on_the_torch_backend_is_the_kernels_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--backend torch`` runs the same experiment: every summary number equals the numba kernel's to
+    round-off (float64)."""
+    pytest.importorskip("torch")
+    short = ["--set", "press.press_s=0.05", "--set", "press.duration_s=0.1", "--no-plots", "--json"]
+    runs = {}
+    for backend in ("torch", "numba"):
+        assert main(["press-release", *short, "--backend", backend, "--out", str(tmp_path / backend)]) == 0
+        runs[backend] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert runs["torch"]["backend"] == "torch" and runs["numba"]["backend"] == "numba"
+    for variant, got in runs["torch"]["models"].items():
+        want = runs["numba"]["models"][variant]
+        for key, value in want.items():
+            if isinstance(value, float) and key != "wall_s":
+                assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-15), (variant, key)
+            elif key != "wall_s":
+                assert got[key] == value, (variant, key)
+
+
+def test_the_torch_backend_without_torch_is_one_line_naming_the_extra(tmp_path: Path) -> None:
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from cavity_env.cli import main\n"
+        "sys.exit(main(['press-release', '--backend', 'torch', '--no-plots', '--out', sys.argv[1]]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "out")], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'pip install "cavity-env[torch]"' in lines[0], out.stderr
