@@ -19,7 +19,8 @@
   pandas' ``deprecate_kwarg``); the IQM itself is scipy's ``trim_mean`` with 25 % cut at each end,
   as rliable computes it;
 * writes ``agents.md`` (the table), ``agents.json`` (every number) and ``agents_curve.png``
-  (success rate and goal error against env steps, mean over seeds with a min-max band, from the
+  (success rate and goal error against env steps, mean over seeds with a min-max band, and success
+  rate against each seed's training wall-clock, from the
   periodic evaluations on the first ``eval_episodes`` validation seeds; the reference lines are on
   those same episodes).
 
@@ -302,7 +303,7 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
     shown = [s for s in results if s["ppo"]]
     if not shown:
         return
-    fig, axes = plt.subplots(len(shown), 2, figsize=(10, 2.8 * len(shown)), squeeze=False)
+    fig, axes = plt.subplots(len(shown), 3, figsize=(14, 2.8 * len(shown)), squeeze=False)
     colors = {"expert": "tab:green", "random": "tab:orange", "zero": "tab:gray"}
     for row, s in zip(axes, shown, strict=True):
         curves = [r["curve"] for r in s["ppo"]]
@@ -327,7 +328,25 @@ def plot_curves(results: list[dict[str, Any]], path: Path) -> None:
             ax.set_title(f"{s['scenario']} ({s['curve_episodes']} validation episodes per point)")
             ax.grid(alpha=0.3)
         row[1].set_yscale("log")
+        # wall-clock: each seed on its own clock (their evaluations fall at different times)
+        for i, curve in enumerate(curves):
+            row[2].plot(
+                [c["wall_s"] for c in curve],
+                [100.0 * c["success_rate"] for c in curve],
+                color="tab:blue",
+                alpha=0.45 + 0.55 * (i == 0),
+                lw=1,
+                label="PPO, one line per seed" if i == 0 else None,
+            )
+        row[2].axhline(
+            100.0 * s["curve_references"]["expert"]["success_rate"], color=colors["expert"], ls="--", lw=1
+        )
+        row[2].set_xlabel("training wall-clock (s, evaluations excluded)")
+        row[2].set_ylabel("success rate (%)")
+        row[2].set_title(f"{s['scenario']}: against wall-clock")
+        row[2].grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="best")
+    axes[0][2].legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
