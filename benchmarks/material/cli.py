@@ -9,7 +9,12 @@ per-edge and per-vertex constants; ``per_unit`` spreads the same material per un
 limit as its force goes to zero, solved from the rest stiffness), under the vertex press and under a
 fixed pressure (the force over the smooth cap's area, put on each patch vertex by its area, so that a
 mesh whose cap rows fall elsewhere is not pressed harder), and the dent per newton of the per-unit
-material against the press force, which shows where each mesh leaves the linear regime. Anchor cost:
+material against the press force, which shows where each mesh leaves the linear regime; and the held
+press with the bending term (``[terms] bending``, the wall's plate rigidity), solved for its static
+equilibrium by L-BFGS on the potential energy (the bending term runs on the NumPy reference only,
+where a 3 s time-stepped hold of the 2562-vertex mesh takes minutes; the solver's result without
+bending agrees with the time-stepped dents to 0.5 %, and its largest force residual is stated).
+Anchor cost:
 RK4 substeps of the stomach scene, world against shape-matched anchors, interleaved in one run (the
 ratio is what holds on a shared machine).
 """
@@ -87,6 +92,70 @@ def press_load(built: BuiltScene, setup: PressSetup, load: str) -> np.ndarray:
     f = np.zeros((built.model.n_vertices, 3))
     f[setup.patch] = (setup.force_n / cap_area) * area[setup.patch, None] * setup.direction
     return f
+
+
+def static_dent(built: BuiltScene, setup: PressSetup, f: np.ndarray) -> tuple[float, float]:
+    """The dent (mean patch displacement along the press, m) at the static equilibrium under ``f``
+    (N, 3), and the largest force residual there, N: L-BFGS on ``potential energy - f . x`` over the
+    free vertices, from rest (every term of a press_sphere model is conservative but the damping)."""
+    import scipy.optimize as so
+
+    from cavity_env.physics.diagnostics import potential_energy
+    from cavity_env.physics.forces import total_force
+
+    model = built.model
+    free = ~np.asarray(model.pinned)
+    rest = model.rest_positions.astype(np.float64)
+
+    def energy(q: np.ndarray) -> tuple[float, np.ndarray]:
+        x = rest.copy()
+        x[free] = q.reshape(-1, 3)
+        e = float(potential_energy(model, x[None])[0]) - float(np.sum(f * x))
+        grad = -(total_force(model, x[None], np.zeros((1, *x.shape)))[0] + f)
+        return e, grad[free].reshape(-1)
+
+    options = {"maxiter": 20000, "maxcor": 30, "gtol": 1e-12, "ftol": 1e-15}
+    found = so.minimize(energy, rest[free].reshape(-1), jac=True, method="L-BFGS-B", options=options)
+    x = rest.copy()
+    x[free] = found.x.reshape(-1, 3)
+    dent = float(np.mean((x - rest)[setup.patch] @ setup.direction))
+    return dent, float(np.abs(energy(found.x)[1]).max())
+
+
+def bending_dents(subdivisions: Sequence[int], force_n: float) -> list[dict[str, Any]]:
+    """One row per (bending, load, mesh): the per-unit held press's static dent at ``force_n`` N."""
+    rows: list[dict[str, Any]] = []
+    for bending in (False, True):
+        for load in LOADS:
+            for level in subdivisions:
+                overrides = {
+                    "mesh.params.subdivisions": level,
+                    "material.constants": "per_unit",
+                    "terms.bending": bending,
+                    "press.force_n": force_n,
+                    "simulation.allow_unstable_dt": True,  # no time step is taken
+                }
+                built = build_scene(load_scene("press_sphere", overrides))
+                setup = press_setup(built, backend="numpy")
+                started = time.perf_counter()
+                dent, residual = static_dent(built, setup, press_load(built, setup, load))
+                wall = time.perf_counter() - started
+                rows.append(
+                    {
+                        "bending": bending,
+                        "load": load,
+                        "vertices": built.model.n_vertices,
+                        "dent_mm": 1e3 * dent,
+                        "residual_n": residual,
+                        "rigidity_n_m": built.model.bending_rigidity if bending else 0.0,
+                        "wall_s": wall,
+                    }
+                )
+                log(
+                    f"static, bending {bending}, {load:8s} {built.model.n_vertices:5d} vertices:"
+                    f" dent {1e3 * dent:.4g} mm (residual {residual:.1e} N, {wall:.1f} s)"
+                )
+    return rows
 
 
 def linear_dents(subdivisions: Sequence[int], force_n: float) -> list[dict[str, Any]]:
@@ -271,6 +340,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     press_s = 0.2 if args.quick else args.press_s
     refine = dent_under_refinement(levels, args.force, press_s, "world")
     linear = linear_dents(levels, args.force)
+    bent = bending_dents(levels, args.force)
     sweep = [r for r in refine if r["constants"] == "per_unit"]
     for force in SWEEP_N[1:2] if args.quick else SWEEP_N:
         sweep += dent_under_refinement(levels, force, press_s, "world", ("per_unit",))
@@ -288,6 +358,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     write_csv(out / "material_refinement.csv", refine, ref_fields, decimals=6)
     write_csv(out / "material_sweep.csv", sweep, ref_fields, decimals=6)
+    bent_fields = ["bending", "load", "vertices", "dent_mm", "residual_n", "rigidity_n_m", "wall_s"]
+    write_csv(out / "material_bending.csv", bent, bent_fields, decimals=9)
     write_csv(
         out / "material_linear.csv",
         linear,
@@ -386,6 +458,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                     )
                     for force in forces
                 ),
+            ],
+        ),
+        "",
+        f"## With the bending term ({args.force:g} N, per_unit, static equilibrium)",
+        "",
+        "`[terms] bending` with the wall's plate rigidity D = E t^3 / (12 (1 - nu^2)) ="
+        f" {max(r['rigidity_n_m'] for r in bent):.3g} N m (E, t the membrane's, nu = 1/3), the"
+        " discrete-shells hinges; dents at the static equilibrium (L-BFGS on the potential energy;"
+        f" largest force residual {max(r['residual_n'] for r in bent):.1e} N).",
+        "",
+        *markdown_table(
+            ("bending", "load", *(f"{n} vertices (mm)" for n in meshes), "spread"),
+            [
+                (
+                    "on" if bending else "off",
+                    load,
+                    *(f"{r['dent_mm']:.4g}" for r in bent if r["bending"] == bending and r["load"] == load),
+                    f"{100 * spread(bent, bending=bending, load=load):.1f} %",
+                )
+                for bending in (False, True)
+                for load in LOADS
             ],
         ),
         "",

@@ -9,10 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.forces import anchor_positions, enclosed_volume
+from cavity_env.physics.forces import anchor_positions, dihedral_angles, enclosed_volume
 from cavity_env.physics.model import Model
 
 __all__ = [
+    "bending_energy",
     "enclosed_volume",
     "gravity_energy",
     "kinetic_energy",
@@ -66,11 +67,20 @@ def volume_energy(model: Model, x: FloatArray) -> FloatArray:
     return 0.5 * model.bulk_modulus_pa * dv * dv / target
 
 
+def bending_energy(model: Model, x: FloatArray) -> FloatArray:
+    """Energy of the bending hinges ``k_h (theta_h - rest theta_h)^2 / 2`` summed, (B,), J."""
+    rest_angle, k = model.hinge_rest
+    angle, _ = dihedral_angles(x.astype(np.float64, copy=False), model.hinges)
+    turn = angle - rest_angle
+    return 0.5 * np.einsum("h,bh,bh->b", k, turn, turn)
+
+
 _POTENTIALS = {
     "surface_springs": spring_energy,
     "shape_springs": shape_spring_energy,
     "gravity": gravity_energy,
     "volume": volume_energy,
+    "bending": bending_energy,
 }
 
 

@@ -159,12 +159,75 @@ def volume_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
     return pressure[:, None, None] * volume_gradient(model, x)
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.cross`` along the last axis of (..., 3) arrays, without its axis shuffling (3x faster here)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _hinge_frame(x: FloatArray, hinges: object) -> tuple[FloatArray, ...]:
+    """Corners, edge ``e = x_j - x_i`` and the two faces' normals (twice their areas) of each hinge."""
+    h = np.asarray(hinges)
+    xi, xj, xk, xl = (x[:, h[:, c]] for c in range(4))
+    e = xj - xi
+    return xi, xj, xk, xl, e, _cross(e, xk - xi), _cross(xi - xj, xl - xj)
+
+
+def dihedral_angles(x: FloatArray, hinges: object) -> tuple[FloatArray, FloatArray]:
+    """Signed angle between the two faces' normals of each hinge ``(i, j, k, l)`` (``Model.hinges``),
+    about the edge ``i -> j``, rad, and the edge length, m; both (B, H). 0 where the faces are flat."""
+    _, _, _, _, e, na, nb = _hinge_frame(x, hinges)
+    length = np.linalg.norm(e, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sine = np.where(length > 0.0, np.einsum("bhk,bhk->bh", _cross(na, nb), e) / length, 0.0)
+    return np.arctan2(sine, np.einsum("bhk,bhk->bh", na, nb)), length
+
+
+def dihedral_gradients(x: FloatArray, hinges: object) -> tuple[FloatArray, FloatArray]:
+    """The dihedral angles (B, H) of :func:`dihedral_angles` and their gradients ``dtheta / dx`` at the
+    hinges' four corners ``(i, j, k, l)``, (B, 4 H, 3) in that block order (Bridson, Marino and Fedkiw
+    2003): ``-|e| n_a / |n_a|^2`` at ``k``, ``-|e| n_b / |n_b|^2`` at ``l``, and the edge's ends weighted
+    by where the opposite vertices project on it (the four sum to zero). Zero at a degenerate face."""
+    xi, xj, xk, xl, e, na, nb = _hinge_frame(x, hinges)
+    angle, length = dihedral_angles(x, hinges)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sa = np.einsum("bhk,bhk->bh", na, na)
+        sb = np.einsum("bhk,bhk->bh", nb, nb)
+        a = np.where((sa > 0.0)[..., None], na / sa[..., None], 0.0)
+        b = np.where((sb > 0.0)[..., None], nb / sb[..., None], 0.0)
+        inv = np.where(length > 0.0, 1.0 / length, 0.0)
+
+    def along(p: FloatArray) -> FloatArray:
+        return (np.einsum("bhk,bhk->bh", p, e) * inv)[..., None]
+
+    g_i = -(along(xk - xj) * a + along(xl - xj) * b)
+    g_j = along(xk - xi) * a + along(xl - xi) * b
+    g_k = -length[..., None] * a
+    g_l = -length[..., None] * b
+    return angle, np.concatenate([g_i, g_j, g_k, g_l], axis=1)
+
+
+def bending_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
+    """The discrete-shells bending force ``-dE/dx``, ``E = sum_h k_h (theta_h - rest theta_h)^2 / 2``
+    (``Model.hinge_rest``; Grinspun, Hirani, Desbrun and Schroeder 2003), through
+    :func:`dihedral_gradients`. Elastic only (no damping): rigid motions and the rest shape cost nothing."""
+    rest_angle, k = model.hinge_rest
+    angle, grad = dihedral_gradients(x, model.hinges)
+    torque = -k * (angle - rest_angle)
+    corners = grad * np.tile(torque, 4)[..., None]
+    return _scatter(model.hinge_incidence, corners.astype(x.dtype, copy=False))
+
+
 TERMS = {
     "surface_springs": surface_spring_force,
     "shape_springs": shape_spring_force,
     "node_damping": node_damping_force,
     "gravity": gravity_force,
     "volume": volume_force,
+    "bending": bending_force,
 }
 """Force term functions by the name of their switch in :class:`~cavity_env.physics.model.Terms`."""
 

@@ -20,7 +20,7 @@ Units: ``dfdx`` in N/m, ``dfdv`` in N s/m. Rows of pinned vertices are computed 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -31,7 +31,7 @@ from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.forces import SHAPE_DAMPING_EPS, anchor_positions, enclosed_volume, volume_gradient
 from cavity_env.physics.model import Model
 
-__all__ = ["Jacobians", "block_pattern", "force_jacobians", "linear_static_response"]
+__all__ = ["Jacobians", "bending_stiffness", "block_pattern", "force_jacobians", "linear_static_response"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -301,6 +301,11 @@ def force_jacobians(model: Model, x: FloatArray, v: FloatArray, pattern: _Patter
     n = model.n_vertices
     if np.shape(x) != (n, 3) or np.shape(v) != (n, 3):
         raise ValueError(f"force_jacobians: x and v must be ({n}, 3), got {np.shape(x)} and {np.shape(v)}")
+    if model.terms.bending:
+        raise ValueError(
+            "force_jacobians: the bending term has no exact Jacobian here (its hinges couple vertices that"
+            " share no edge); implicit Euler and the deformed-state step estimate do not take it"
+        )
     pattern = block_pattern(model) if pattern is None else pattern
     x64 = np.asarray(x, dtype=np.float64)
     v64 = np.asarray(v, dtype=np.float64)
@@ -315,6 +320,24 @@ def force_jacobians(model: Model, x: FloatArray, v: FloatArray, pattern: _Patter
         jv[:n] -= _blocks_of(model.vertex_gamma) * np.eye(3)
     low_rank = _volume(model, pattern, x64, jx) if terms.volume else None
     return Jacobians(pattern, jx, jd, jv, low_rank)
+
+
+def bending_stiffness(model: Model) -> sp.csr_matrix:
+    """``-dF/dx`` of the bending term at rest, (3N, 3N), N/m: ``sum_h k_h g_h g_h^T`` with ``g_h`` the
+    dihedral angle's gradient (exact at rest, where every angle is its rest angle, so the angle's
+    Hessian drops out); symmetric positive semi-definite."""
+    from cavity_env.physics.forces import dihedral_gradients
+
+    _, k = model.hinge_rest
+    h = model.hinges
+    _, grad = dihedral_gradients(model.rest_positions[None].astype(np.float64), h)
+    g = grad[0].reshape(4, -1, 3).transpose(1, 0, 2).reshape(-1, 12)  # (H, 12): i, j, k, l
+    dof = (3 * h[:, :, None] + np.arange(3)).reshape(-1, 12)
+    blocks = k[:, None, None] * g[:, :, None] * g[:, None, :]
+    rows = np.repeat(dof, 12, axis=1).reshape(-1)
+    cols = np.tile(dof, (1, 12)).reshape(-1)
+    n3 = 3 * model.n_vertices
+    return sp.csr_matrix((blocks.reshape(-1), (rows, cols)), shape=(n3, n3))
 
 
 def linear_static_response(model: Model, f_ext: FloatArray) -> FloatArray:
@@ -333,9 +356,13 @@ def linear_static_response(model: Model, f_ext: FloatArray) -> FloatArray:
     import scipy.sparse.linalg as spla
 
     x = np.asarray(model.rest_positions, dtype=np.float64)
-    jac = force_jacobians(model, x, np.zeros_like(x))
+    bending = model.terms.bending
+    jac = force_jacobians(model.replace(terms=replace(model.terms, bending=False)), x, np.zeros_like(x))
     free = np.repeat(~np.asarray(model.pinned, dtype=bool), 3)
-    stiffness = -jac.dfdx[free][:, free].tocsc()
+    stiffness = -jac.dfdx
+    if bending:
+        stiffness = stiffness + bending_stiffness(model)
+    stiffness = stiffness[free][:, free].tocsc()
     load = np.asarray(f_ext, dtype=np.float64).reshape(-1)[free]
     try:
         lu = spla.splu(stiffness)

@@ -65,6 +65,10 @@ class Terms:
     """Uniform gravity ``m g``."""
     volume: bool = False
     """Enclosed-volume penalty ``E = K (V - V_t)^2 / (2 V_t)`` (the paper's future work)."""
+    bending: bool = False
+    """Bending stiffness of the wall: the discrete-shells hinge energy ``E = D/2 sum_e 3 |e|^2 / A_e
+    (theta_e - rest theta_e)^2`` over the interior edges (Grinspun et al. 2003; ``Model.bending_rigidity``
+    D). NumPy reference only: the fast kernel and the torch backend refuse it."""
 
     def names(self) -> tuple[str, ...]:
         """Names of the terms that are on."""
@@ -140,6 +144,9 @@ class Model:
     """Volume penalty stiffness K, Pa (used only when ``terms.volume``)."""
     target_volume_ratio: float = 1.0
     """Target enclosed volume over rest volume (>1 inflates a balloon)."""
+    bending_rigidity: float = 0.0
+    """Bending rigidity D of the wall, N m (used only when ``terms.bending``): a plate of modulus E,
+    thickness t and Poisson ratio nu has ``E t^3 / (12 (1 - nu^2))``."""
     terms: Terms = field(default_factory=Terms)
     """Which force terms are on."""
     dtype: str = "float64"
@@ -183,7 +190,7 @@ class Model:
         for name, (arr, shape) in checks.items():
             if np.asarray(arr).shape != shape:
                 raise ValueError(f"Model.{name}: shape {np.asarray(arr).shape}, expected {shape}")
-        for name in ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa"):
+        for name in ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa", "bending_rigidity"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"Model.{name}: {value!r} must be finite and >= 0")
@@ -366,6 +373,47 @@ class Model:
         cols = np.concatenate([np.arange(e), np.arange(e)])
         vals = np.concatenate([np.ones(e), -np.ones(e)]).astype(self.float_dtype)
         return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_vertices, e))
+
+    @cached_property
+    def hinges(self) -> IntArray:
+        """The interior edges as hinges ``(i, j, k, l)``, (H, 4), int64: the edge ``i -> j`` as its first
+        face ``(i, j, k)`` runs it, ``l`` the opposite vertex of the other face (which runs ``j -> i``).
+        An edge without two such faces (a boundary, or faces of opposite orientation) has no hinge."""
+        directed: dict[tuple[int, int], int] = {}
+        for a, b, c in self.faces.tolist():
+            directed[(a, b)], directed[(b, c)], directed[(c, a)] = c, a, b
+        rows = [(i, j, k, directed[(j, i)]) for (i, j), k in directed.items() if i < j and (j, i) in directed]
+        out = np.array(rows, dtype=np.int64).reshape(-1, 4)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def hinge_rest(self) -> tuple[FloatArray, FloatArray]:
+        """Rest dihedral angle (rad) and stiffness ``D 3 |e|^2 / A_e`` (N m) of each hinge, (H,) each,
+        float64; ``A_e`` is the rest area of the hinge's two triangles."""
+        from cavity_env.physics.forces import dihedral_angles
+
+        x = self.rest_positions[None].astype(np.float64)
+        h = self.hinges
+        angle, _ = dihedral_angles(x, h)
+        xi, xj, xk, xl = (x[0, h[:, c]] for c in range(4))
+        e = xj - xi
+        area_a = np.linalg.norm(np.cross(e, xk - xi), axis=1)
+        area = 0.5 * (area_a + np.linalg.norm(np.cross(xi - xj, xl - xj), axis=1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.where(area > 0.0, self.bending_rigidity * 3.0 * np.einsum("hk,hk->h", e, e) / area, 0.0)
+        angle = angle[0]
+        angle.setflags(write=False)
+        k.setflags(write=False)
+        return angle, k
+
+    @cached_property
+    def hinge_incidence(self) -> sp.csr_matrix:
+        """Sparse (N, 4H) 0/1 matrix: scatters per-hinge-corner vectors (i, j, k, l blocks) to vertices."""
+        h = self.hinges.shape[0]
+        rows = self.hinges.T.reshape(-1)
+        vals = np.ones(4 * h, dtype=self.float_dtype)
+        return sp.csr_matrix((vals, (rows, np.arange(4 * h))), shape=(self.n_vertices, 4 * h))
 
     @cached_property
     def corner_incidence(self) -> sp.csr_matrix:

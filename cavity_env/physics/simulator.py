@@ -183,6 +183,13 @@ class Simulator:
             self.backend = "numpy"
             self.integrator_name = getattr(integrator, "name", type(integrator).__name__)
             self._instance = integrator
+        if model.terms.bending and self.backend != "numpy":
+            if backend != "auto":
+                raise ValueError(
+                    f"backend {backend!r}: the bending term runs on the NumPy reference only; use backend"
+                    " 'numpy' or 'auto' for a model with [terms] bending"
+                )
+            self.backend = "numpy"
         if model.has_contact and not INTEGRATORS[self._info_name(integrator)].explicit:
             raise ValueError(
                 f"integrator {self.integrator_name!r} has no contact Jacobian: a model with tools or planes"
@@ -193,7 +200,7 @@ class Simulator:
                 f"device: {device!r} is for backend='torch' (this simulator runs {self.backend!r})"
             )
         self.device = device
-        self._inspect_backend = "numpy" if backend in ("numpy", "torch") else "auto"
+        self._inspect_backend = "numpy" if backend in ("numpy", "torch") or model.terms.bending else "auto"
         self._prepared: Prepared | None = None
         self._torch_model: Any = None
         self._pattern: Any = None

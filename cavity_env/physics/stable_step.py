@@ -165,6 +165,10 @@ def top_mode(model: Model, max_penetration_m: float | None = None, elastic_scale
         damping = damping + _vertex_diag(model.vertex_kd_shape, n3)
     if terms.node_damping:
         damping = damping + _vertex_diag(model.vertex_gamma, n3)
+    if terms.bending:
+        from cavity_env.physics.jacobians import bending_stiffness
+
+        stiffness = stiffness + elastic_scale * bending_stiffness(model)
     k_contact, c_contact = contact_coefficients(model, max_penetration_m)
     if model.has_contact:
         stiffness = stiffness + k_contact * eye

@@ -201,6 +201,20 @@ def material_factors(scene: Scene, mesh: SurfaceMesh) -> tuple[FloatArray, Float
     return factors, 0.5 * (factors[edges[:, 0], :2] + factors[edges[:, 1], :2])
 
 
+SPRING_NETWORK_POISSON = 1.0 / 3.0
+"""Poisson ratio of a triangulated network of equal springs (the in-plane response of the membrane)."""
+
+
+def bending_rigidity(scene: Scene) -> float:
+    """The wall's bending rigidity D, N m: ``[material] bending_rigidity_n_m``, or where that is 0 the
+    plate value ``E t^3 / (12 (1 - nu^2))`` of the membrane's modulus and thickness."""
+    mat = scene.material
+    if mat.bending_rigidity_n_m > 0.0:
+        return mat.bending_rigidity_n_m
+    nu = SPRING_NETWORK_POISSON
+    return mat.membrane_modulus_pa * mat.thickness_m**3 / (12.0 * (1.0 - nu * nu))
+
+
 def material_constants(scene: Scene, mesh: SurfaceMesh) -> dict[str, object]:
     """The Model's material keywords: the scalars of eq. 1-3 and, where they vary over the mesh, the
     per-edge and per-vertex factors on them (``Model.edge_scale``, ``Model.vertex_scale``).
@@ -214,6 +228,7 @@ def material_constants(scene: Scene, mesh: SurfaceMesh) -> dict[str, object]:
         "bulk_modulus_pa": mat.bulk_modulus_pa,
         "target_volume_ratio": mat.target_volume_ratio,
         "anchor": mat.anchor,
+        "bending_rigidity": bending_rigidity(scene),
     }
     edge_scale = vertex_scale = None
     if mat.constants == "raw":

@@ -105,6 +105,15 @@ class MaterialSpec:
         le=1e9,
     )
     thickness_m: float = spec(1e-3, doc="per_unit, membrane: wall thickness t.", unit="m", gt=0.0, le=1.0)
+    bending_rigidity_n_m: float = spec(
+        0.0,
+        doc="[terms] bending: the wall's bending rigidity D (the discrete-shells hinges of any mesh, with"
+        " either constants); 0 = the plate value E t^3 / (12 (1 - nu^2)) of membrane_modulus_pa and"
+        " thickness_m, nu = 1/3 (the Poisson ratio of a triangulated spring membrane).",
+        unit="N m",
+        ge=0.0,
+        le=1e3,
+    )
     ks_length_n: float = spec(
         0.78, doc="per_unit, per_length: edge stiffness times rest length.", unit="N", ge=0.0, le=1e9
     )

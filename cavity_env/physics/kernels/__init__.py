@@ -88,6 +88,11 @@ class Prepared:
     """Model arrays in the kernel's dtype and layout, built once per model; scratch reused across calls."""
 
     def __init__(self, model: Model) -> None:
+        if model.terms.bending:
+            raise ValueError(
+                "the fast kernel has no bending term: run a model with [terms] bending on backend 'numpy'"
+                " (backend 'auto' picks it)"
+            )
         self.model = model
         dt = model.float_dtype
         terms = model.terms

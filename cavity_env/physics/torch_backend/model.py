@@ -215,6 +215,7 @@ class TorchModel:
                 ("anchor = 'shape_matched'", model.anchor != "world"),
                 ("per-edge constants (per_unit or regions)", model.edge_scale is not None),
                 ("per-vertex constants (per_unit or regions)", model.vertex_scale is not None),
+                ("the bending term (numpy only)", model.terms.bending),
             )
             if on
         ]
