@@ -53,24 +53,24 @@ class GradientPlan:
 
 
 def action_to_forces(task: Task, frames: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """Probe forces (K, 3), N, from an action (K * P,) in [-1, 1]: the env's map
-    (:func:`cavity_env.physics.probes.action_to_forces`) on tensors."""
+    """Probe forces (..., K, 3), N, from actions (..., K * P) in [-1, 1] and contact frames
+    (..., K, 3, 3): the env's map (:func:`cavity_env.physics.probes.action_to_forces`) on tensors,
+    for one env (no leading axis) or a batch (B, ...)."""
     spec = task.scene.probes
-    k = frames.shape[0]
-    a = action.reshape(k, task.components)
+    a = action.reshape(*frames.shape[:-2], task.components)
     if spec.mode == "push":
-        f_n = spec.max_force_n * torch.clamp(a[:, 0], min=0.0)
+        f_n = spec.max_force_n * torch.clamp(a[..., 0], min=0.0)
         limit = spec.friction_coefficient * f_n
     else:
-        f_n = spec.max_force_n * a[:, 0]
+        f_n = spec.max_force_n * a[..., 0]
         limit = torch.full_like(f_n, spec.friction_coefficient * spec.max_force_n)
-    force = -f_n[:, None] * frames[:, 0, :]
-    if a.shape[1] == 3:
-        t = a[:, 1:]
-        norm = torch.sqrt(t[:, 0] ** 2 + t[:, 1] ** 2)
-        t = t / torch.clamp(norm, min=1.0)[:, None]
-        ft = limit[:, None] * t
-        force = force + ft[:, 0:1] * frames[:, 1, :] + ft[:, 1:2] * frames[:, 2, :]
+    force = -f_n[..., None] * frames[..., 0, :]
+    if a.shape[-1] == 3:
+        t = a[..., 1:]
+        norm = torch.sqrt(t[..., 0] ** 2 + t[..., 1] ** 2)
+        t = t / torch.clamp(norm, min=1.0)[..., None]
+        ft = limit[..., None] * t
+        force = force + ft[..., 0:1] * frames[..., 1, :] + ft[..., 1:2] * frames[..., 2, :]
     return force
 
 
