@@ -68,7 +68,7 @@ class ShacConfig:
     """Reach scene name (``CavityReach-v0``)."""
     seed: int = 0
     """Network initialisation and training episodes (0 .. 9: training seeds stay below validation's)."""
-    num_envs: int = 32
+    num_envs: int = 16
     """Envs B simulated together (a batch of episodes per round)."""
     horizon: int = 1
     """Control periods H per backpropagation window."""
@@ -77,7 +77,7 @@ class ShacConfig:
     settles within a few periods, so later periods teach little new)."""
     env_steps: int = 20_000
     """Budget: env control periods simulated (each ``[simulation] substeps`` integrator steps)."""
-    learning_rate: float = 2e-3
+    learning_rate: float = 3e-3
     """Adam's step size at the start."""
     lr_final_fraction: float = 0.1
     """Step size at the end as a fraction of the start (linear decay over the budget)."""

@@ -40,7 +40,7 @@ from benchmarks.common import (
 
 SCENE_CONFIGS: dict[str, dict[str, Any]] = {
     "sphere": {"env_steps": 20_000, "eval_every": 2_000},
-    "stomach": {"env_steps": 10_000, "eval_every": 1_000},
+    "stomach": {"env_steps": 12_000, "eval_every": 1_200},
 }
 """Per-scene overrides of :class:`agents.shac.ShacConfig` (the budgets fit ~25 min on one core)."""
 
@@ -280,9 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ppo[scenario] = ppo_summary(RESULTS / "agents.json", scenario, args.ppo_runs, levels)
     first = results[scenarios[0]][0]["config"]
     keys = ("num_envs", "horizon", "episode_steps", "learning_rate", "lr_final_fraction", "hidden", "dtype")
-    budgets = ", ".join(
-        f"{s} {SCENE_CONFIGS.get(s, {}).get('env_steps', first['env_steps']):,}" for s in scenarios
-    )
+    budgets = ", ".join(f"{s} {results[s][0]['config']['env_steps']:,}" for s in scenarios)
     lines = [
         "# First-order policy learner (short-horizon backpropagation through the physics) beside PPO",
         "",
