@@ -237,7 +237,7 @@ def plot(results: dict[str, list[dict[str, Any]]], ppo_runs: Path | None, path: 
             ax.set_ylabel("validation success (%)")
             ax.set_title(f"{scenario}: one line per seed")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="lower right")
+            ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -182,6 +182,20 @@ def test_planner_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert "| scripted expert (feedback) |" in md and "| first guess only (no gradient) |" in md
 
 
+def test_shac_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """The first-order learner trains one sphere seed briefly, tests it and writes its four files,
+    PPO's row beside it."""
+    pytest.importorskip("torch")
+    from benchmarks.agents.shac import main
+
+    out = _quick(main, tmp_path)
+    md = (out / "shac.md").read_text()
+    assert "| first-order (APG, 1 seeds) |" in md and "| PPO (3 seeds, agents.json) |" in md
+    rows = _csv(out / "shac.csv")
+    assert [float(r["timesteps"]) for r in rows] == [0.0, 160.0, 320.0]
+    assert (out / "shac.json").stat().st_size > 0 and (out / "shac.png").stat().st_size > 0
+
+
 def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """The criterion study: one scene's row; doing nothing reaches no goal under the scene's criterion."""
     from benchmarks.agents.goals import main
@@ -235,6 +249,7 @@ ENTRY_POINTS = (
     "benchmarks.material",
     "benchmarks.agents.run_benchmark",
     "benchmarks.agents.planner",
+    "benchmarks.agents.shac",
     "benchmarks.agents.goals",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
