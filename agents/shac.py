@@ -86,7 +86,9 @@ class ShacConfig:
     max_grad_norm: float = 1.0
     """Gradient norm clip of each update."""
     dtype: str = "float32"
-    """Precision of the torch rollout and the network: ``float32`` or ``float64``."""
+    """Precision of the torch rollout and the network: ``float32`` (measured on the sphere: 1.45x the speed
+    of ``float64``, learning the same; docs/gradients.md) or ``float64`` (what the tests check against
+    the env's step to round-off)."""
     eval_every: int = 2_000
     """Env steps between periodic validation evaluations (0: none)."""
     eval_episodes: int = 40
