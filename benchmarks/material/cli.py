@@ -263,10 +263,15 @@ def anchor_cost(substeps: int, rounds: int) -> list[dict[str, Any]]:
 
 
 def plot(
-    rows: list[dict[str, Any]], linear: list[dict[str, Any]], sweep: list[dict[str, Any]], path: Path
+    rows: list[dict[str, Any]],
+    linear: list[dict[str, Any]],
+    sweep: list[dict[str, Any]],
+    bent: list[dict[str, Any]],
+    path: Path,
 ) -> None:
     """Left: dent against vertex count at the press force, per kind of constants, with the per-unit
-    linear response under a fixed pressure. Right: the per-unit dent per newton against the force."""
+    linear response and the held press with bending under a fixed pressure. Right: the per-unit dent
+    per newton against the force."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -285,6 +290,16 @@ def plot(
         marker="^",
         label="per_unit, linear, fixed pressure",
     )
+    for load, marker in (("pressure", "D"), ("vertex", "v")):
+        mine = [r for r in bent if r["bending"] and r["load"] == load]
+        left.plot(
+            [r["vertices"] for r in mine],
+            [r["dent_mm"] for r in mine],
+            marker=marker,
+            color="tab:red",
+            ls="-" if load == "pressure" else ":",
+            label=f"per_unit + bending, {'fixed pressure' if load == 'pressure' else 'vertex press'}",
+        )
     left.set_xscale("log")
     left.set_yscale("log")
     meshes = sorted({r["vertices"] for r in rows})
@@ -377,7 +392,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "cpu_ratio_to_world",
     ]
     write_csv(out / "material_anchor.csv", cost, cost_fields, decimals=4)
-    plot(refine, linear, sweep, out / "material_refinement.png")
+    plot(refine, linear, sweep, bent, out / "material_refinement.png")
     meshes = sorted({r["vertices"] for r in refine})
     forces = sorted({r["force_n"] for r in sweep})
     lines = [
