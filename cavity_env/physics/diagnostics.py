@@ -69,10 +69,10 @@ def volume_energy(model: Model, x: FloatArray) -> FloatArray:
 
 def bending_energy(model: Model, x: FloatArray) -> FloatArray:
     """Energy of the bending hinges ``k_h (theta_h - rest theta_h)^2 / 2`` summed, (B,), J."""
-    rest_angle, k = model.hinge_rest
+    rest_angle, weight = model.hinge_rest
     angle, _ = dihedral_angles(x.astype(np.float64, copy=False), model.hinges)
     turn = angle - rest_angle
-    return 0.5 * np.einsum("h,bh,bh->b", k, turn, turn)
+    return 0.5 * model.bending_rigidity * np.einsum("h,bh,bh->b", weight, turn, turn)
 
 
 _POTENTIALS = {

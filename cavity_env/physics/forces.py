@@ -211,12 +211,13 @@ def dihedral_gradients(x: FloatArray, hinges: object) -> tuple[FloatArray, Float
 
 
 def bending_force(model: Model, x: FloatArray, v: FloatArray) -> FloatArray:
-    """The discrete-shells bending force ``-dE/dx``, ``E = sum_h k_h (theta_h - rest theta_h)^2 / 2``
-    (``Model.hinge_rest``; Grinspun, Hirani, Desbrun and Schroeder 2003), through
-    :func:`dihedral_gradients`. Elastic only (no damping): rigid motions and the rest shape cost nothing."""
-    rest_angle, k = model.hinge_rest
+    """The discrete-shells bending force ``-dE/dx``, ``E = D/2 sum_h w_h (theta_h - rest theta_h)^2``
+    (D ``Model.bending_rigidity``, the weights ``w_h`` of ``Model.hinge_rest``; Grinspun, Hirani,
+    Desbrun and Schroeder 2003), through :func:`dihedral_gradients`. Elastic only (no damping): rigid
+    motions and the rest shape cost nothing."""
+    rest_angle, weight = model.hinge_rest
     angle, grad = dihedral_gradients(x, model.hinges)
-    torque = -k * (angle - rest_angle)
+    torque = -(model.bending_rigidity * weight) * (angle - rest_angle)
     corners = grad * np.tile(torque, 4)[..., None]
     return _scatter(model.hinge_incidence, corners.astype(x.dtype, copy=False))
 

@@ -328,7 +328,8 @@ def bending_stiffness(model: Model) -> sp.csr_matrix:
     Hessian drops out); symmetric positive semi-definite."""
     from cavity_env.physics.forces import dihedral_gradients
 
-    _, k = model.hinge_rest
+    _, weight = model.hinge_rest
+    k = model.bending_rigidity * weight
     h = model.hinges
     _, grad = dihedral_gradients(model.rest_positions[None].astype(np.float64), h)
     g = grad[0].reshape(4, -1, 3).transpose(1, 0, 2).reshape(-1, 12)  # (H, 12): i, j, k, l

@@ -68,7 +68,7 @@ class Terms:
     bending: bool = False
     """Bending stiffness of the wall: the discrete-shells hinge energy ``E = D/2 sum_e 3 |e|^2 / A_e
     (theta_e - rest theta_e)^2`` over the interior edges (Grinspun et al. 2003; ``Model.bending_rigidity``
-    D). NumPy reference only: the fast kernel and the torch backend refuse it."""
+    D). On the NumPy reference and the torch backend; the fast kernel refuses it."""
 
     def names(self) -> tuple[str, ...]:
         """Names of the terms that are on."""
@@ -389,8 +389,9 @@ class Model:
 
     @cached_property
     def hinge_rest(self) -> tuple[FloatArray, FloatArray]:
-        """Rest dihedral angle (rad) and stiffness ``D 3 |e|^2 / A_e`` (N m) of each hinge, (H,) each,
-        float64; ``A_e`` is the rest area of the hinge's two triangles."""
+        """Rest dihedral angle (rad) and weight ``3 |e|^2 / A_e`` of each hinge, (H,) each, float64
+        (``A_e`` the rest area of its two triangles; 0 where they are degenerate): a hinge's stiffness
+        is ``bending_rigidity`` times its weight, N m."""
         from cavity_env.physics.forces import dihedral_angles
 
         x = self.rest_positions[None].astype(np.float64)
@@ -401,11 +402,11 @@ class Model:
         area_a = np.linalg.norm(np.cross(e, xk - xi), axis=1)
         area = 0.5 * (area_a + np.linalg.norm(np.cross(xi - xj, xl - xj), axis=1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            k = np.where(area > 0.0, self.bending_rigidity * 3.0 * np.einsum("hk,hk->h", e, e) / area, 0.0)
+            weight = np.where(area > 0.0, 3.0 * np.einsum("hk,hk->h", e, e) / area, 0.0)
         angle = angle[0]
         angle.setflags(write=False)
-        k.setflags(write=False)
-        return angle, k
+        weight.setflags(write=False)
+        return angle, weight
 
     @cached_property
     def hinge_incidence(self) -> sp.csr_matrix:

@@ -183,11 +183,11 @@ class Simulator:
             self.backend = "numpy"
             self.integrator_name = getattr(integrator, "name", type(integrator).__name__)
             self._instance = integrator
-        if model.terms.bending and self.backend != "numpy":
+        if model.terms.bending and self.backend == "numba":
             if backend != "auto":
                 raise ValueError(
-                    f"backend {backend!r}: the bending term runs on the NumPy reference only; use backend"
-                    " 'numpy' or 'auto' for a model with [terms] bending"
+                    "backend 'numba': the fast kernel has no bending term; use backend 'numpy' (or 'auto',"
+                    " which picks it) or 'torch' for a model with [terms] bending"
                 )
             self.backend = "numpy"
         if model.has_contact and not INTEGRATORS[self._info_name(integrator)].explicit:

@@ -106,12 +106,11 @@ def test_undamped_rk4_keeps_the_energy_with_bending(rng: np.random.Generator) ->
     assert drift < 1e-6
 
 
-def test_the_bending_term_runs_on_the_numpy_reference_only() -> None:
+def test_the_fast_kernel_refuses_the_bending_term() -> None:
     model = sphere_model(1, terms=Terms(bending=True), bending_rigidity=1e-4)
     assert Simulator(model, dt_s=1e-4).backend == "numpy"  # auto
-    for backend in ("numba", "torch"):
-        with pytest.raises(ValueError, match="NumPy reference only"):
-            Simulator(model, dt_s=1e-4, backend=backend)
+    with pytest.raises(ValueError, match="fast kernel has no bending term"):
+        Simulator(model, dt_s=1e-4, backend="numba")
     from cavity_env.physics.kernels import Prepared
 
     with pytest.raises(ValueError, match="no bending term"):
@@ -170,3 +169,41 @@ def test_with_bending_a_held_press_dents_a_coarse_and_a_fine_mesh_alike() -> Non
     bent = [_held_dent(level, True) for level in (2, 3)]
     assert plain[1] / plain[0] - 1 > 0.25
     assert abs(bent[1] / bent[0] - 1) < 0.05
+
+
+def test_the_torch_bending_force_is_the_references_and_differentiable(rng: np.random.Generator) -> None:
+    """float64: equal to the NumPy reference to round-off; rest exact in both precisions; the force is
+    linear in D, and autograd's derivative by D is F / D."""
+    torch = pytest.importorskip("torch")
+    from cavity_env.physics.torch_backend import TorchModel
+    from cavity_env.physics.torch_backend.forces import bending_force as torch_bending
+
+    model = sphere_model(2, terms=ONLY_BENDING, bending_rigidity=1e-3)
+    x = np.concatenate([_jittered(model, rng) for _ in range(3)])
+    want = bending_force(model, x, np.zeros_like(x))
+    tm = TorchModel.from_model(model)
+    got = torch_bending(tm, torch.tensor(x), torch.zeros(x.shape, dtype=torch.float64)).numpy()
+    assert np.abs(got - want).max() < 1e-12 * np.abs(want).max()
+    for dtype in ("float64", "float32"):
+        t = TorchModel.from_model(model, dtype=dtype)
+        rest = t.rest_positions[None].clone()
+        assert torch.all(torch_bending(t, rest, torch.zeros_like(rest)) == 0)
+    rigidity = torch.tensor(1e-3, dtype=torch.float64, requires_grad=True)
+    weights = torch.tensor(rng.standard_normal(x.shape))
+    force = torch_bending(tm.replace(bending_rigidity=rigidity), torch.tensor(x), torch.zeros(x.shape))
+    (force * weights).sum().backward()
+    assert rigidity.grad is not None
+    by_rigidity = float((weights * torch.tensor(want)).sum()) / 1e-3
+    assert float(rigidity.grad) == pytest.approx(by_rigidity, rel=1e-10)
+    sim = Simulator(model, dt_s=1e-4, substeps=5, backend="torch")
+    end = sim.advance(_state_at(model, x[:1]), Control())
+    reference = Simulator(model, dt_s=1e-4, substeps=5, backend="numpy").advance(
+        _state_at(model, x[:1]), Control()
+    )
+    assert np.abs(end.x - reference.x).max() < 1e-12 * model.bounding_radius
+
+
+def _state_at(model: object, x: np.ndarray) -> object:
+    state = model.state()  # type: ignore[attr-defined]
+    state.x[:] = x
+    return state

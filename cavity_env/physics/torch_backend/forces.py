@@ -134,12 +134,67 @@ def volume_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     return pressure[:, None, None] * volume_gradient(tm, x)
 
 
+def _cross(a: Tensor, b: Tensor) -> Tensor:
+    """The reference's cross product, component by component (the same arithmetic)."""
+    return torch.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        dim=-1,
+    )
+
+
+def _over(d: Tensor, s: Tensor) -> Tensor:
+    """``d / s`` (``s`` one axis shorter) where ``s > 0``, else 0 (gradient-safe)."""
+    ok = s > 0
+    return torch.where(ok[..., None], d / torch.where(ok, s, 1.0)[..., None], 0.0)
+
+
+def hinge_frame(hinges: tuple[Tensor, ...], x: Tensor) -> tuple[Tensor, ...]:
+    """Per hinge: the dihedral angle (B, H), the corners, the edge, the faces' normals, the edge's
+    length and its inverse (0 for a collapsed edge)."""
+    i, j, k, l = hinges  # noqa: E741
+    xi, xj, xk, xl = take(x, i), take(x, j), take(x, k), take(x, l)
+    e = xj - xi
+    na, nb = _cross(e, xk - xi), _cross(xi - xj, xl - xj)
+    length = safe_norm(e)
+    ok = length > 0
+    inv = torch.where(ok, 1.0 / torch.where(ok, length, 1.0), 0.0)
+    sine = (_cross(na, nb) * e).sum(-1) * inv
+    return torch.atan2(sine, (na * nb).sum(-1)), xi, xj, xk, xl, e, na, nb, length, inv
+
+
+def bending_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
+    """The discrete-shells bending force (:func:`cavity_env.physics.forces.bending_force`); the rest
+    angles are this function's own at the rest shape (:meth:`TorchModel.from_model`), so rest is an
+    exact equilibrium in either precision."""
+    assert tm.hinges is not None and tm.hinge_rest is not None
+    i, j, k, l = tm.hinges  # noqa: E741
+    rest_angle, weight = tm.hinge_rest
+    angle, xi, xj, xk, xl, e, na, nb, length, inv = hinge_frame(tm.hinges, x)
+    a = _over(na, (na * na).sum(-1))
+    b = _over(nb, (nb * nb).sum(-1))
+
+    def along(p: Tensor) -> Tensor:
+        return ((p * e).sum(-1) * inv)[..., None]
+
+    torque = (-(tm.bending_rigidity * weight) * (angle - rest_angle))[..., None]
+    force = torch.zeros_like(x)
+    force = force.index_add(1, i, -(along(xk - xj) * a + along(xl - xj) * b) * torque)
+    force = force.index_add(1, j, (along(xk - xi) * a + along(xl - xi) * b) * torque)
+    force = force.index_add(1, k, -length[..., None] * a * torque)
+    return force.index_add(1, l, -length[..., None] * b * torque)
+
+
 TERMS = {
     "surface_springs": surface_spring_force,
     "shape_springs": shape_spring_force,
     "node_damping": node_damping_force,
     "gravity": gravity_force,
     "volume": volume_force,
+    "bending": bending_force,
 }
 """Force term functions by the name of their switch in :class:`~cavity_env.physics.model.Terms`."""
 

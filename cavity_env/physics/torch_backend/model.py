@@ -21,7 +21,7 @@ from cavity_env.physics.model import Model
 
 Tensor = torch.Tensor
 
-PARAMETERS = ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa")
+PARAMETERS = ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa", "bending_rigidity")
 """The material constants a :class:`TorchModel` holds as (differentiable) tensors."""
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -196,6 +196,12 @@ class TorchModel:
     """Contact geometry, or None for a model without tools or planes."""
     shape_damping: bool
     """Whether the eq. 3 damping is evaluated (the model's ``kd_shape > 0``, or a replaced ``kd_shape``)."""
+    bending_rigidity: Tensor
+    """D of the bending term, N m (0-d)."""
+    hinges: tuple[Tensor, Tensor, Tensor, Tensor] | None
+    """The hinges' ``i, j, k, l`` columns (``Model.hinges``), (H,) int64 each; None without bending."""
+    hinge_rest: tuple[Tensor, Tensor] | None
+    """Rest dihedral angles (rad) and weights of the hinges (``Model.hinge_rest``), (H,) each."""
 
     @classmethod
     def from_model(
@@ -215,7 +221,6 @@ class TorchModel:
                 ("anchor = 'shape_matched'", model.anchor != "world"),
                 ("per-edge constants (per_unit or regions)", model.edge_scale is not None),
                 ("per-vertex constants (per_unit or regions)", model.vertex_scale is not None),
-                ("the bending term (numpy only)", model.terms.bending),
             )
             if on
         ]
@@ -238,7 +243,7 @@ class TorchModel:
         if model.has_contact:
             topo = model.contact_topology
             contact = contact_tensors(topo, model.tools, model.planes, dev)
-        return cls(
+        out = cls(
             model=model,
             device=dev,
             dtype=tdt,
@@ -261,7 +266,17 @@ class TorchModel:
             shape_eps=SHAPE_DAMPING_EPS * model.bounding_radius,
             contact=contact,
             shape_damping=model.kd_shape > 0.0,
+            hinges=tuple(torch.tensor(np.ascontiguousarray(c), device=dev) for c in model.hinges.T)  # type: ignore[arg-type]
+            if model.terms.bending
+            else None,
+            hinge_rest=tuple(floats(a) for a in model.hinge_rest) if model.terms.bending else None,  # type: ignore[arg-type]
         )
+        if out.hinges is not None and out.hinge_rest is not None:
+            from cavity_env.physics.torch_backend.forces import hinge_frame
+
+            rest_angle = hinge_frame(out.hinges, out.rest_positions[None])[0][0]
+            out = replace(out, hinge_rest=(rest_angle, out.hinge_rest[1]))
+        return out
 
     def replace(self, **params: Any) -> TorchModel:
         """A copy with material constants replaced by tensors (or numbers) of :data:`PARAMETERS`."""
@@ -274,7 +289,8 @@ class TorchModel:
         changes: dict[str, Any] = {}
         for name, value in params.items():
             t = torch.as_tensor(value, dtype=self.dtype, device=self.device)
-            allowed = ((), (sizes.get(name, self.n_vertices),)) if name != "bulk_modulus_pa" else ((),)
+            scalar = name in ("bulk_modulus_pa", "bending_rigidity")
+            allowed = ((),) if scalar else ((), (sizes.get(name, self.n_vertices),))
             if tuple(t.shape) not in allowed:
                 raise ValueError(f"TorchModel.{name}: shape {tuple(t.shape)} is not one of {list(allowed)}")
             changes[name] = t
