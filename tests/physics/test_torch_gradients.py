@@ -1,7 +1,7 @@
-"""Gradients of rollouts by autograd equal central finite differences (float64, 42-vertex sphere): with
-respect to per-vertex forces, tool positions and velocities, the initial state and the material
-constants, through tool and plane contact and through the eq. 3 damping's small-|dx| branch; gradient
-checkpointing changes the memory, not the gradients."""
+"""Gradients of rollouts by autograd equal central finite differences (float64, 42-vertex sphere, every
+force term on, bending included): with respect to per-vertex forces, tool positions and velocities, the
+initial state and the material constants, through tool and plane contact and through the eq. 3
+damping's small-|dx| branch; gradient checkpointing changes the memory, not the gradients."""
 
 from __future__ import annotations
 
@@ -21,14 +21,14 @@ R = 0.05
 PINNED = [0, 7]
 REL = 1e-6
 X_STEP = 1e-7  # m: the finite-difference step in positions (see assert_matches_finite_differences)
+MATERIALS = ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa", "bending_rigidity")
 Loss = Callable[[dict[str, "torch.Tensor"]], "torch.Tensor"]
 
 
 def _model(**params: object) -> Model:
-    base = {"kd_shape": 0.02, "bulk_modulus_pa": 2e3, "target_volume_ratio": 1.1}
-    return sphere_model(
-        1, radius_m=R, pinned=PINNED, terms=Terms(gravity=True, volume=True), **{**base, **params}
-    )
+    base = {"kd_shape": 0.02, "bulk_modulus_pa": 2e3, "target_volume_ratio": 1.1, "bending_rigidity": 2e-4}
+    terms = Terms(gravity=True, volume=True, bending=True)
+    return sphere_model(1, radius_m=R, pinned=PINNED, terms=terms, **{**base, **params})
 
 
 def assert_matches_finite_differences(
@@ -80,9 +80,7 @@ def test_gradients_without_contact(integrator: str) -> None:
     dt = 5e-4 if integrator == "explicit_euler" else 1e-3
 
     def loss(p: dict[str, torch.Tensor]) -> torch.Tensor:
-        materials = {
-            name: p[name] for name in ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa")
-        }
+        materials = {name: p[name] for name in MATERIALS}
         out = rollout(
             tm.replace(**materials), p["x0"], p["v0"], dt, 4, k, integrator=integrator, f_ext=p["f_ext"]
         )
@@ -90,9 +88,7 @@ def test_gradients_without_contact(integrator: str) -> None:
         kinetic = 0.5 * (tm.mass[:, None] * out.v[-1] ** 2).sum()
         return goal_error / R**2 + kinetic / 1e-4
 
-    params = {
-        name: getattr(tm, name) for name in ("ks", "kd", "ks_shape", "kd_shape", "gamma", "bulk_modulus_pa")
-    }
+    params = {name: getattr(tm, name) for name in MATERIALS}
     assert_matches_finite_differences(loss, {"x0": x0, "v0": v0, "f_ext": f_ext, **params}, {"x0": X_STEP})
 
 
