@@ -37,7 +37,7 @@ import numpy as np
 from agents.config import ConfigError, load_resolved
 from agents.curves import episodes_to_success, read_curve
 from agents.envs import make_env
-from agents.policies import REFERENCE_POLICIES, Policy, make_policy, resolve_run
+from agents.policies import REFERENCE_POLICIES, Policy, make_policy, resolve_run, sac_scenario
 from cavity_env.cli import USER_ERRORS, ArgumentParser, report_error
 from cavity_env.scene import DEFAULT_SCENARIO, load_scene
 
@@ -204,10 +204,13 @@ def evaluate(
 
 def training_episodes(policy_spec: str) -> float | None:
     """Episodes to success of a ``ppo:PATH`` run, from the ``eval_curve.csv`` beside its config."""
-    if not policy_spec.startswith("ppo:"):
+    if policy_spec.startswith("sac:"):  # a SAC + HER run folder holds its curve beside the model
+        curve: Path | None = resolve_run(policy_spec.removeprefix("sac:")).model.parent / "eval_curve.csv"
+    elif policy_spec.startswith("ppo:"):
+        config = resolve_run(policy_spec.removeprefix("ppo:")).config
+        curve = None if config is None else config.parent / "eval_curve.csv"
+    else:
         return None
-    config = resolve_run(policy_spec.removeprefix("ppo:")).config
-    curve = None if config is None else config.parent / "eval_curve.csv"
     if curve is None or not curve.exists():
         return None
     return episodes_to_success(read_curve(curve))
@@ -229,8 +232,17 @@ def check_arguments(policy_spec: str, scenario: str, episodes: int, seed: int) -
         trained = None if files.config is None else load_resolved(files.config).scenario_name
         if trained is not None and trained != scene.name:
             raise ConfigError(f"--policy {policy_spec}: trained on scenario {trained!r}, not {scene.name!r}")
+    elif policy_spec.startswith("sac:"):
+        try:
+            trained = sac_scenario(policy_spec.removeprefix("sac:"))
+        except FileNotFoundError as err:
+            raise ConfigError(f"--policy {policy_spec}: {err}") from None
+        if trained is not None and trained != scene.name:
+            raise ConfigError(f"--policy {policy_spec}: trained on scenario {trained!r}, not {scene.name!r}")
     elif policy_spec not in REFERENCE_POLICIES:
-        raise ConfigError(f"--policy {policy_spec!r}: expected ppo:PATH or one of {list(REFERENCE_POLICIES)}")
+        raise ConfigError(
+            f"--policy {policy_spec!r}: expected ppo:PATH, sac:PATH or one of {list(REFERENCE_POLICIES)}"
+        )
 
 
 def _check_output(path: str | None) -> None:
@@ -248,7 +260,9 @@ def _parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scene name (default: %(default)s)")
     p.add_argument(
-        "--policy", required=True, help="ppo:PATH (run folder or model .zip), random, zero or expert"
+        "--policy",
+        required=True,
+        help="ppo:PATH or sac:PATH (run folder or model .zip), random, zero or expert",
     )
     p.add_argument("--episodes", type=int, default=50, help="episodes (default: %(default)s)")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="first evaluation seed (default: %(default)s)")

@@ -5,7 +5,8 @@ tool scene.
 
 A policy sees what an agent sees: ``reset(obs, seed)`` at the start of an episode, then
 ``act(obs)`` for every step, with the env's Dict observation. :func:`make_policy` builds one from a
-command-line spec: ``ppo:PATH``, ``random``, ``zero`` or ``expert``.
+command-line spec: ``ppo:PATH``, ``sac:PATH`` (SAC + HER, :mod:`agents.sac_her`), ``random``, ``zero``
+or ``expert``.
 """
 
 from __future__ import annotations
@@ -119,6 +120,12 @@ class PPOPolicy:
         return np.asarray(action, dtype=np.float32)
 
 
+class SACPolicy(PPOPolicy):
+    """A SAC model acting deterministically (the squashed Gaussian's mean), with its normaliser."""
+
+    name = "sac"
+
+
 @dataclass(frozen=True)
 class RunFiles:
     """Where a saved PPO model's companions lie."""
@@ -181,8 +188,43 @@ def load_ppo(path: str | Path, dict_space: gym.spaces.Dict, scenario: str | None
     return PPOPolicy(model, normalizer, dict_space)
 
 
+def sac_scenario(path: str | Path) -> str | None:
+    """The scene a ``sac:PATH`` run trained on (its folder's ``sac_her.json``), or None if unrecorded."""
+    import json
+
+    from agents.sac_her import CONFIG_NAME
+
+    model = resolve_run(path).model
+    settings = model.parent / CONFIG_NAME
+    return str(json.loads(settings.read_text())["scenario"]) if settings.exists() else None
+
+
+def load_sac(path: str | Path, dict_space: gym.spaces.Dict, scenario: str | None = None) -> SACPolicy:
+    """A saved SAC + HER model (a run folder of :mod:`agents.sac_her`, or a model archive in it, with the
+    ``VecNormalize`` statistics beside it; see :func:`resolve_run`) as a :class:`SACPolicy` on the CPU.
+
+    With ``scenario``, a run trained on another scene is refused.
+    """
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    files = resolve_run(path)
+    trained = sac_scenario(path)
+    if scenario is not None and trained is not None and trained != scenario:
+        raise ValueError(f"sac:{path} was trained on scenario {trained!r}, not {scenario!r}")
+    # Acting needs no replay buffer; SB3 would otherwise want an env to rebuild the HerReplayBuffer.
+    no_buffer = {"replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}
+    model = SAC.load(files.model, device="cpu", custom_objects=no_buffer)
+    normalizer = None
+    if files.normalizer is not None:
+        with open(files.normalizer, "rb") as f:
+            normalizer = pickle.load(f)  # VecNormalize pickles its statistics without the env
+    return SACPolicy(model, normalizer, dict_space)
+
+
 def make_policy(spec: str, env: gym.Env[Any, Any]) -> Policy:
-    """A policy from ``ppo:PATH``, ``random``, ``zero`` or ``expert`` for this (unwrapped-able) env."""
+    """A policy from ``ppo:PATH``, ``sac:PATH``, ``random``, ``zero`` or ``expert`` for this (unwrapped-able)
+    env."""
     space = env.action_space
     assert isinstance(space, gym.spaces.Box)
     if spec.startswith("ppo:"):
@@ -190,6 +232,11 @@ def make_policy(spec: str, env: gym.Env[Any, Any]) -> Policy:
         assert isinstance(obs_space, gym.spaces.Dict)
         scene_name = env.unwrapped.task.scene.name  # type: ignore[attr-defined]
         return load_ppo(spec.removeprefix("ppo:"), obs_space, scene_name)
+    if spec.startswith("sac:"):
+        obs_space = env.observation_space
+        assert isinstance(obs_space, gym.spaces.Dict)
+        scene_name = env.unwrapped.task.scene.name  # type: ignore[attr-defined]
+        return load_sac(spec.removeprefix("sac:"), obs_space, scene_name)
     if spec == "random":
         return RandomPolicy(space)
     if spec == "zero":
@@ -201,4 +248,4 @@ def make_policy(spec: str, env: gym.Env[Any, Any]) -> Policy:
         if isinstance(task, ToolTask):
             return ToolExpert(task)
         return ExpertPolicy(task)
-    raise ValueError(f"policy {spec!r}: expected ppo:PATH or one of {list(REFERENCE_POLICIES)}")
+    raise ValueError(f"policy {spec!r}: expected ppo:PATH, sac:PATH or one of {list(REFERENCE_POLICIES)}")
