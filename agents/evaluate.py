@@ -205,7 +205,9 @@ def evaluate(
 def training_episodes(policy_spec: str) -> float | None:
     """Episodes to success of a ``ppo:PATH`` run, from the ``eval_curve.csv`` beside its config."""
     if policy_spec.startswith("sac:"):  # a SAC + HER run folder holds its curve beside the model
-        curve: Path | None = resolve_run(policy_spec.removeprefix("sac:")).model.parent / "eval_curve.csv"
+        curve: Path | None = (
+            resolve_run(policy_spec.removeprefix("sac:"), "sac").model.parent / "eval_curve.csv"
+        )
     elif policy_spec.startswith("ppo:"):
         config = resolve_run(policy_spec.removeprefix("ppo:")).config
         curve = None if config is None else config.parent / "eval_curve.csv"

@@ -138,7 +138,7 @@ class RunFiles:
     """The resolved training config (``config.toml``) of the run."""
 
 
-def resolve_run(path: str | Path) -> RunFiles:
+def resolve_run(path: str | Path, kind: str = "ppo") -> RunFiles:
     """Model, normaliser and config of a run folder, or of one model archive inside it.
 
     A folder means its final ``model.zip``. Beside an archive, the normaliser follows SB3's
@@ -149,7 +149,7 @@ def resolve_run(path: str | Path) -> RunFiles:
     p = Path(path)
     model = p / "model.zip" if p.is_dir() else p
     if not model.exists():
-        raise FileNotFoundError(f"ppo:{path}: no model archive at {model}")
+        raise FileNotFoundError(f"{kind}:{path}: no model archive at {model}")
     stem = model.stem
     if stem.endswith("_steps") and "_model_" in stem:
         prefix, _, rest = stem.partition("_model_")
@@ -194,7 +194,7 @@ def sac_scenario(path: str | Path) -> str | None:
 
     from agents.sac_her import CONFIG_NAME
 
-    model = resolve_run(path).model
+    model = resolve_run(path, "sac").model
     settings = model.parent / CONFIG_NAME
     return str(json.loads(settings.read_text())["scenario"]) if settings.exists() else None
 
@@ -208,7 +208,7 @@ def load_sac(path: str | Path, dict_space: gym.spaces.Dict, scenario: str | None
     from stable_baselines3 import SAC
     from stable_baselines3.common.buffers import DictReplayBuffer
 
-    files = resolve_run(path)
+    files = resolve_run(path, "sac")
     trained = sac_scenario(path)
     if scenario is not None and trained is not None and trained != scenario:
         raise ValueError(f"sac:{path} was trained on scenario {trained!r}, not {scenario!r}")

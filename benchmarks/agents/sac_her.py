@@ -105,6 +105,19 @@ def seed_result(run: Path, episodes: int) -> dict[str, Any]:
     }
 
 
+def training_span_s(runs: Sequence[Path]) -> float:
+    """Wall-clock seconds from the first run's start to the last run's end (their ``metadata.json``)."""
+    from datetime import datetime
+
+    starts, ends = [], []
+    for run in runs:
+        meta = json.loads((run / "metadata.json").read_text())
+        end = datetime.strptime(meta["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
+        starts.append(end - meta["wall_s"])
+        ends.append(end)
+    return max(ends) - min(starts)
+
+
 def mean_ci(values: Sequence[float]) -> tuple[float, float]:
     """Mean and the 95 % Student-t half-width over the seeds (agents.report's interval)."""
     from agents.report import t_ci95
@@ -217,11 +230,12 @@ def plot(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None, path: Path) ->
     from agents.curves import read_curve
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    for s in seeds:
+    for i, s in enumerate(seeds):
         steps = [r["timesteps"] for r in s["curve"]]
         wall = [r["wall_s"] for r in s["curve"]]
         success = [r["success_rate"] * 100 for r in s["curve"]]
-        axes[0].plot(steps, success, color="C0", alpha=0.8, label=f"SAC + HER seed {s['seed']}")
+        label = f"SAC + HER ({len(seeds)} seeds)" if i == 0 else None
+        axes[0].plot(steps, success, color="C0", alpha=0.8, label=label)
         axes[1].plot(wall, success, color="C0", alpha=0.8)
     if ppo is not None:
         for i, r in enumerate(ppo["ppo"]):
@@ -229,11 +243,12 @@ def plot(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None, path: Path) ->
             if not curve_path.exists():
                 continue
             curve = read_curve(curve_path)
-            label = "PPO (agents.md)" if i == 0 else None
+            label = f"PPO ({len(ppo['ppo'])} seeds, agents.md)" if i == 0 else None
             success = [c["success_rate"] * 100 for c in curve]
             axes[0].plot([c["timesteps"] for c in curve], success, color="C1", alpha=0.6, label=label)
             axes[1].plot([c["wall_s"] for c in curve], success, color="C1", alpha=0.6)
-    for ax, xlabel in zip(axes, ("env steps", "training wall-clock (s, evaluations excluded)"), strict=True):
+    xlabels = ("env steps (log scale; the untrained point at 0 left out)", "training wall-clock (s)")
+    for ax, xlabel in zip(axes, xlabels, strict=True):
         ax.axhline(80, color="grey", ls="--", lw=0.8)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("validation success (40 episodes, %)")
@@ -265,15 +280,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     eval_freq = 150 if args.quick else EVAL_FREQ
     runs = args.runs or (out / "runs" if args.quick else ROOT / "runs" / "sac_her")
     load_start = load_average()
-    began = time.perf_counter()
     trained = train_missing(runs, args.seeds, args.timesteps, eval_freq, args.jobs)
-    elapsed = time.perf_counter() - began
+    loads = runs / "training_load.json"
+    if trained:  # the load the training met, kept for a report made later from the same runs
+        record_load = {"seeds": trained, "start": list(load_start), "end": list(load_average())}
+        loads.write_text(json.dumps(record_load) + "\n")
     import torch
 
     torch.set_num_threads(1)
     seeds = [seed_result(runs / SCENARIO / f"seed{s}", args.episodes) for s in args.seeds]
     ppo = ppo_sphere()
     rows, stats = summary_rows(seeds, ppo)
+    span = training_span_s([runs / SCENARIO / f"seed{s}" for s in args.seeds])
     plot(seeds, ppo, out / "sac_her_curve.png")
     from agents.sac_her import hyperparameters
 
@@ -286,14 +304,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"Machine: {describe_machine(load_start)}; torch {torch.__version__}, 1 thread per training process,"
         f" {args.jobs} training processes at a time.",
         "",
-        f"CPU budget: {args.timesteps:,} env steps per seed (one gradient step per env step),"
-        f" {len(args.seeds)} seeds, {args.jobs} at a time on 2 shared cores. The training of the seeds"
-        + (
-            f" (seeds {', '.join(map(str, trained))} in this invocation) took {elapsed / 60:.1f} minutes of"
-            " wall-clock, periodic evaluations included."
-            if trained
-            else " was already done (found under the run folders) when this invocation started."
+        *(
+            [
+                "Load average (1, 5, 15 min) while seeds {} trained: {} at the start, {} at the end.".format(
+                    ", ".join(map(str, t["seeds"])),
+                    ", ".join(f"{x:.1f}" for x in t["start"]),
+                    ", ".join(f"{x:.1f}" for x in t["end"]),
+                ),
+                "",
+            ]
+            if loads.exists() and (t := json.loads(loads.read_text()))
+            else []
         ),
+        f"CPU budget: {args.timesteps:,} env steps per seed (one gradient step per env step, one torch"
+        f" thread), {len(args.seeds)} seeds, at most {args.jobs} training processes at a time on the 2 shared"
+        " cores, sized from a measured short run to finish within 35 minutes. From the first seed's start"
+        f" to the last seed's end the training took {span / 60:.1f} minutes of wall-clock (periodic"
+        " evaluations included)"
+        + (f"; seeds {', '.join(map(str, trained))} trained in this invocation." if trained else ".")
+        + f" Seeds {', '.join(map(str, args.seeds[: args.jobs]))} trained side by side and each later seed"
+        " as a process slot freed (with 3 seeds and 2 slots, seed 2 alone, beside the other engineers' jobs),"
+        " so a seed's wall-clock and env-steps/s depend on how many ran at once; its CPU seconds are the"
+        " comparable cost.",
         "",
         f"Hyper-parameters: `scenarios/zoo/sac.yml`, entry `{params['env_id']}` (rl-zoo3's file), its"
         f" `n_timesteps` replaced by the budget above: `{json.dumps(shown)}`. Observations normalised"
@@ -322,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": command_line("benchmarks.agents.sac_her", argv),
         "timesteps": args.timesteps,
         "seeds_trained_here": trained,
-        "seeds_wall_s": round(elapsed, 1),
+        "training_span_s": round(span, 1),
         "jobs": args.jobs,
         "episodes": args.episodes,
         "hyperparameters": shown,

@@ -124,7 +124,8 @@ def test_a_genuine_bug_in_train_keeps_its_traceback(tmp_path: Path, monkeypatch:
         (["--policy", "zero", "--seed", "-1"], ("--seed -1: out of range; allowed: >= 0",)),
         (["--policy", "zero", "--scenario", "spehre"], ("unknown scenario 'spehre'",)),
         (["--policy", "ppo:no/such/run"], ("--policy ppo:no/such/run", "no model archive")),
-        (["--policy", "nope"], ("--policy 'nope': expected ppo:PATH or one of",)),
+        (["--policy", "sac:no/such/run"], ("--policy sac:no/such/run", "sac:no/such/run: no model archive")),
+        (["--policy", "nope"], ("--policy 'nope': expected ppo:PATH, sac:PATH or one of",)),
         (["--episodes", "1"], ("the following arguments are required: --policy",)),
     ],
 )

@@ -73,7 +73,7 @@ def test_random_and_zero_are_reproducible() -> None:
 def test_unknown_policy_and_missing_model() -> None:
     """Bad policy specs fail with what is allowed."""
     env = make_reach_env(scenario="sphere")
-    with pytest.raises(ValueError, match="expected ppo:PATH or one of"):
+    with pytest.raises(ValueError, match="expected ppo:PATH, sac:PATH or one of"):
         make_policy("greedy", env)
     with pytest.raises(FileNotFoundError, match="no model archive"):
         resolve_run("/nonexistent/run")

@@ -182,6 +182,18 @@ def test_planner_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert "| scripted expert (feedback) |" in md and "| first guess only (no gradient) |" in md
 
 
+def test_sac_her_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Two tiny SAC + HER seeds train in subprocesses, are evaluated and reported beside PPO's sphere row."""
+    pytest.importorskip("yaml")
+    from benchmarks.agents.sac_her import main
+
+    out = _quick(main, tmp_path)
+    assert (out / "runs" / "sphere" / "seed1" / "test_eval.json").exists()
+    md = (out / "sac_her.md").read_text()
+    assert "| SAC + HER seed 0 |" in md and "| **SAC + HER (2 seeds)** |" in md
+    assert (out / "sac_her.json").exists() and (out / "sac_her_curve.png").exists()
+
+
 def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """The criterion study: one scene's row; doing nothing reaches no goal under the scene's criterion."""
     from benchmarks.agents.goals import main
@@ -236,6 +248,7 @@ ENTRY_POINTS = (
     "benchmarks.agents.run_benchmark",
     "benchmarks.agents.planner",
     "benchmarks.agents.goals",
+    "benchmarks.agents.sac_her",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
 )
