@@ -322,10 +322,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         f" to the last seed's end the training took {span / 60:.1f} minutes of wall-clock (periodic"
         " evaluations included)"
         + (f"; seeds {', '.join(map(str, trained))} trained in this invocation." if trained else ".")
-        + f" Seeds {', '.join(map(str, args.seeds[: args.jobs]))} trained side by side and each later seed"
-        " as a process slot freed (with 3 seeds and 2 slots, seed 2 alone, beside the other engineers' jobs),"
-        " so a seed's wall-clock and env-steps/s depend on how many ran at once; its CPU seconds are the"
-        " comparable cost.",
+        + (
+            f" Seeds {', '.join(map(str, args.seeds[: args.jobs]))} trained side by side, then"
+            f" {', '.join(map(str, args.seeds[args.jobs :]))} as process slots freed (beside the other"
+            " engineers' jobs), so a seed's wall-clock and env-steps/s depend on how many ran at once; its"
+            " CPU seconds are the comparable cost."
+            if len(args.seeds) > args.jobs
+            else ""
+        ),
         "",
         f"Hyper-parameters: `scenarios/zoo/sac.yml`, entry `{params['env_id']}` (rl-zoo3's file), its"
         f" `n_timesteps` replaced by the budget above: `{json.dumps(shown)}`. Observations normalised"
