@@ -196,6 +196,18 @@ def test_shac_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert (out / "shac.json").stat().st_size > 0 and (out / "shac.png").stat().st_size > 0
 
 
+def test_sac_her_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """Two tiny SAC + HER seeds train in subprocesses, are evaluated and reported beside PPO's sphere row."""
+    pytest.importorskip("yaml")
+    from benchmarks.agents.sac_her import main
+
+    out = _quick(main, tmp_path)
+    assert (out / "runs" / "sphere" / "seed1" / "test_eval.json").exists()
+    md = (out / "sac_her.md").read_text()
+    assert "| SAC + HER seed 0 |" in md and "| **SAC + HER (2 seeds)** |" in md
+    assert (out / "sac_her.json").exists() and (out / "sac_her_curve.png").exists()
+
+
 def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """The criterion study: one scene's row; doing nothing reaches no goal under the scene's criterion."""
     from benchmarks.agents.goals import main
@@ -251,6 +263,7 @@ ENTRY_POINTS = (
     "benchmarks.agents.planner",
     "benchmarks.agents.shac",
     "benchmarks.agents.goals",
+    "benchmarks.agents.sac_her",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
 )
