@@ -180,8 +180,11 @@ class DifferentiableReach:
         f = forces / self.max_force_n
         effort = (f * f).sum(-1).mean(-1)
         w = task.scene.reward
+        # the env's divisor: the threshold, or each goal's own tolerance ([reward] goal_distance_scale)
+        scale = task.goal_distance_scale_m(ep.desired.detach().cpu().numpy())
+        scale = torch.as_tensor(scale, dtype=error_m.dtype, device=error_m.device)
         return {
-            "goal_distance": -w.goal_distance_weight * error_m / task.scene.goal.success_threshold_m,
+            "goal_distance": -w.goal_distance_weight * error_m / scale,
             "effort": -w.effort_weight * effort,
         }
 

@@ -26,11 +26,18 @@ from cavity_env.envs.vector import CavityReachVectorEnv  # noqa: E402
 TINY = ShacConfig(num_envs=4, episode_steps=2, env_steps=16, eval_every=0, hidden=(16,))
 
 
-@pytest.mark.parametrize("scenario", ["sphere", "stomach"])  # frictionless push; push with friction
-def test_rollout_is_the_envs_step(scenario: str) -> None:
+@pytest.mark.parametrize(
+    ("scenario", "overrides"),
+    [
+        ("sphere", {}),  # frictionless push
+        ("stomach", {}),  # push with friction
+        ("sphere", {"reward.goal_distance_scale": "tolerance"}),  # each goal's own scale
+    ],
+)
+def test_rollout_is_the_envs_step(scenario: str, overrides: dict[str, object]) -> None:
     """From the vector env's reset, three periods of the torch twin (float64) under the same actions give
     the env's observations, probe forces, states and reward terms."""
-    venv = CavityReachVectorEnv(num_envs=3, scenario=scenario)
+    venv = CavityReachVectorEnv(num_envs=3, scenario=scenario, overrides=overrides)
     obs, _ = venv.reset(seed=[11, 12, 13])
     task = venv.task
     sim = DifferentiableReach(task, "float64")
