@@ -22,6 +22,7 @@ ratio is what holds on a shared machine).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -48,7 +49,6 @@ from cavity_env.experiments.trace import PressSetup
 from cavity_env.physics import Control, Simulator
 from cavity_env.physics.jacobians import linear_static_response
 from cavity_env.scene import BuiltScene, build_scene, load_scene
-from cavity_env.scene.build import vertex_areas
 
 SUBDIVISIONS = (2, 3, 4)
 """Icosphere levels of the refinement study: 162, 642 and 2562 vertices."""
@@ -81,17 +81,18 @@ def _built(level: int, constants: str, anchor: str, force_n: float) -> BuiltScen
 
 
 def press_load(built: BuiltScene, setup: PressSetup, load: str) -> np.ndarray:
-    """The press forces (N, 3) of ``load`` (one of :data:`LOADS`) at the scene's press force."""
+    """The press forces (N, 3) of ``load`` (one of :data:`LOADS`) at the scene's press force: the
+    scene's own press, or ``[press] load = "pressure"`` at the force over the smooth cap's area."""
     if load == "vertex":
         return setup.f_ext()[0]
     press = built.scene.press
     assert press is not None
     radius = float(built.scene.mesh.params["radius_m"])
     cap_area = press.patch_fraction * 4.0 * np.pi * radius**2  # a cap's area is its height's share
-    area = vertex_areas(built.mesh)
-    f = np.zeros((built.model.n_vertices, 3))
-    f[setup.patch] = (setup.force_n / cap_area) * area[setup.patch, None] * setup.direction
-    return f
+    pressed = dataclasses.replace(press, load="pressure", pressure_pa=setup.force_n / cap_area)
+    return press_setup(
+        dataclasses.replace(built, scene=dataclasses.replace(built.scene, press=pressed))
+    ).f_ext()[0]
 
 
 def static_dent(built: BuiltScene, setup: PressSetup, f: np.ndarray) -> tuple[float, float]:

@@ -111,12 +111,19 @@ def press_setup(built: BuiltScene, backend: str | None = None, *, support: bool 
                 f" {limit:.3g} s of {sim.integrator!r} with the support plane",
                 ("simulation.dt_s",),
             )
+    patch_force = None
+    force_n = press.force_n
+    if press.load == "pressure":
+        from cavity_env.scene.build import vertex_areas
+
+        patch_force = press.pressure_pa * vertex_areas(built.mesh)[patch]
+        force_n = float(patch_force.sum())
     return PressSetup(
         name=scene.name,
         model=model,
         patch=patch.astype(np.int64),
         direction=direction / np.linalg.norm(direction),
-        force_n=press.force_n,
+        force_n=force_n,
         press_s=press.press_s,
         duration_s=press.duration_s,
         dt_s=sim.dt_s,
@@ -124,6 +131,7 @@ def press_setup(built: BuiltScene, backend: str | None = None, *, support: bool 
         integrator=sim.integrator,
         backend=_backend(sim.backend if backend is None else backend, sim.integrator),
         options=dict(sim.options),
+        patch_force_n=patch_force,
     )
 
 

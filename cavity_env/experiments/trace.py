@@ -34,7 +34,7 @@ class PressSetup:
     direction: FloatArray
     """Unit press direction, (3,)."""
     force_n: float
-    """Total press force, spread evenly over the patch vertices, N."""
+    """Total press force, N (``[press] force_n``, or the pressure times the patch's area)."""
     press_s: float
     duration_s: float
     dt_s: float
@@ -44,6 +44,9 @@ class PressSetup:
     """The backend that runs ("numpy" until the fast kernel exists, else the scene's)."""
     options: Mapping[str, Any]
     """Integrator options from the scene."""
+    patch_force_n: FloatArray | None = None
+    """Press force on each patch vertex, (P,), N; None: ``force_n / P`` each (``[press] load =
+    "force"``)."""
 
     @property
     def press_steps(self) -> int:
@@ -66,9 +69,13 @@ class PressSetup:
         return self.press_steps * self.dt_s
 
     def f_ext(self) -> FloatArray:
-        """Press forces (1, N, 3), N: ``force_n / P`` along ``direction`` on each patch vertex."""
+        """Press forces (1, N, 3), N: ``force_n / P`` (or :attr:`patch_force_n`) along ``direction`` on
+        each patch vertex."""
         f = np.zeros((1, self.model.n_vertices, 3), dtype=self.model.float_dtype)
-        f[0, self.patch] = self.force_n / len(self.patch) * self.direction
+        if self.patch_force_n is None:
+            f[0, self.patch] = self.force_n / len(self.patch) * self.direction
+        else:
+            f[0, self.patch] = self.patch_force_n[:, None] * self.direction
         return f
 
     def model_for(self, variant: str) -> Model:

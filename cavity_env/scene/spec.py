@@ -369,7 +369,16 @@ class PressSpec:
     """``[press]``: the paper's experiment - a force over a patch, on, then off."""
 
     force_n: float = spec(
-        0.1, doc="Total press force, spread evenly over the patch.", unit="N", ge=0.0, le=1e9
+        0.1, doc="load = 'force': total press force, spread evenly over the patch.", unit="N", ge=0.0, le=1e9
+    )
+    load: Literal["force", "pressure"] = spec(
+        "force",
+        doc="force: force_n shared equally by the patch's vertices (the paper's press; a coarse mesh whose"
+        " cap rows cover less of the cap is pressed harder); pressure: pressure_pa on each patch vertex's"
+        " area (the same load on any mesh).",
+    )
+    pressure_pa: float = spec(
+        0.0, doc="load = 'pressure': the pressure on the patch.", unit="Pa", ge=0.0, le=1e9
     )
     direction: Vec3 = spec((0.0, 0.0, -1.0), doc="Direction of the press force (any non-zero length).")
     patch_direction: Vec3 = spec(

@@ -33,6 +33,7 @@ from cavity_env.experiments import (
     recovery_time,
     run_press_release,
 )
+from cavity_env.experiments.press_release import press_setup
 from cavity_env.scene import build_scene, load_scene
 
 SCENE = "press_sphere"
@@ -215,3 +216,23 @@ def test_sweep_and_integrator_study_smoke() -> None:
     assert by["rk4", 2e-3].summary.stable
     deviation = by["rk4", 2e-3].deviation
     assert deviation is not None and deviation < 1e-3
+
+
+def test_a_pressure_press_is_the_same_load_on_any_mesh() -> None:
+    """``[press] load = "pressure"``: each patch vertex carries the pressure times its area (the total is
+    the pressure times the patch's area on that mesh); the default shares force_n equally."""
+    from cavity_env.scene.build import vertex_areas
+
+    pressure = 100.0
+    for level in (2, 3):
+        overrides = {"mesh.params.subdivisions": level, "press.load": "pressure", "press.pressure_pa": 100.0}
+        built = build_scene(load_scene("press_sphere", overrides))
+        setup = press_setup(built)
+        area = vertex_areas(built.mesh)[setup.patch]
+        f = setup.f_ext()[0]
+        np.testing.assert_allclose(f[setup.patch] @ setup.direction, pressure * area, rtol=1e-12)
+        assert np.all(np.delete(f, setup.patch, axis=0) == 0.0)
+        assert setup.force_n == pytest.approx(pressure * area.sum())
+    plain = press_setup(build_scene(load_scene("press_sphere")))
+    f = plain.f_ext()[0]
+    assert np.all(f[plain.patch] @ plain.direction == plain.force_n / len(plain.patch))
