@@ -27,6 +27,9 @@ from cavity_env.envs.tools import ToolTask
 
 REFERENCE_POLICIES = ("random", "zero", "expert")
 
+SAC_SETTINGS = "sac_her.json"
+"""The settings file of a SAC + HER run folder (written by :mod:`agents.sac_her`; its ``scenario``)."""
+
 
 class Policy(Protocol):
     """What the evaluation loop drives."""
@@ -192,10 +195,8 @@ def sac_scenario(path: str | Path) -> str | None:
     """The scene a ``sac:PATH`` run trained on (its folder's ``sac_her.json``), or None if unrecorded."""
     import json
 
-    from agents.sac_her import CONFIG_NAME
-
     model = resolve_run(path, "sac").model
-    settings = model.parent / CONFIG_NAME
+    settings = model.parent / SAC_SETTINGS
     return str(json.loads(settings.read_text())["scenario"]) if settings.exists() else None
 
 

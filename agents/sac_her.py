@@ -32,10 +32,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from agents.policies import SAC_SETTINGS
 from cavity_env.scene import DEFAULT_SCENARIO, load_scene
 
 PROG = "python -m agents.sac_her"
-CONFIG_NAME = "sac_her.json"
+CONFIG_NAME = SAC_SETTINGS
 """The resolved settings of a run, in its folder (read back by :func:`agents.policies.load_sac`)."""
 
 SAC_KEYS = ("buffer_size", "batch_size", "gamma", "learning_rate", "tau", "learning_starts")

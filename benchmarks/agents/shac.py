@@ -317,19 +317,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     write_text(out / "shac.md", text)
-    fields = (
-        "scenario",
-        "seed",
-        "timesteps",
-        "episodes",
-        "wall_s",
-        "success_rate",
-        "goal_error_mm",
-        "effort",
-        "steps_to_success",
-        "eval_wall_s",
-    )
-    write_csv(out / "shac.csv", rows, fields, decimals=6)
+    from agents.curves import CURVE_FIELDS
+
+    write_csv(out / "shac.csv", rows, ("scenario", "seed", *CURVE_FIELDS), decimals=6)
     log(f"wrote {out / 'shac.csv'}")
     record = {"command": command_line("benchmarks.agents.shac", argv), "results": results, "ppo": ppo}
     write_text(out / "shac.json", json.dumps(record, indent=1) + "\n")

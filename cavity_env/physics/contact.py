@@ -316,8 +316,8 @@ def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross product over the last axis."""
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product over the last axis (component by component: cheaper than ``np.cross`` on batches)."""
     return np.stack(
         [
             a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
@@ -355,7 +355,7 @@ def _face_frames(x: FloatArray, topo: ContactTopology) -> tuple[FloatArray, Floa
     """
     f = topo.faces
     x0, x1, x2 = x[:, f[:, 0]], x[:, f[:, 1]], x[:, f[:, 2]]
-    normal = _unit(_cross(x1 - x0, x2 - x0))
+    normal = _unit(cross(x1 - x0, x2 - x0))
     xl, xh, xo = x[:, topo.slot_lo], x[:, topo.slot_hi], x[:, f]
     d, e = xo - xl, xh - xl
     w = d - _div(_dot(d, e), _dot(e, e))[..., None] * e
@@ -651,7 +651,7 @@ def _apply(
     tool_torque = np.zeros_like(tool_force)
     penetration = np.zeros(shape)
     np.subtract.at(tool_force, (b, t), force)
-    np.subtract.at(tool_torque, (b, t), _cross(point - p0[b, t], force))
+    np.subtract.at(tool_torque, (b, t), cross(point - p0[b, t], force))
     np.maximum.at(penetration, (b, t), delta)
     return ToolContact(
         *(arr.astype(dtype, copy=False) for arr in (vertex_force, tool_force, tool_torque, penetration))

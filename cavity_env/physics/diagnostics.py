@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from cavity_env.arrays import FloatArray
-from cavity_env.physics.forces import anchor_positions, dihedral_angles, enclosed_volume
+from cavity_env.physics.forces import anchor_positions, enclosed_volume
+from cavity_env.physics.hinges import dihedral_angles
 from cavity_env.physics.model import Model
 
 __all__ = [

@@ -326,7 +326,7 @@ def bending_stiffness(model: Model) -> sp.csr_matrix:
     """``-dF/dx`` of the bending term at rest, (3N, 3N), N/m: ``sum_h k_h g_h g_h^T`` with ``g_h`` the
     dihedral angle's gradient (exact at rest, where every angle is its rest angle, so the angle's
     Hessian drops out); symmetric positive semi-definite."""
-    from cavity_env.physics.forces import dihedral_gradients
+    from cavity_env.physics.hinges import dihedral_gradients
 
     _, weight = model.hinge_rest
     k = model.bending_rigidity * weight

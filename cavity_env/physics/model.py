@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from cavity_env.arrays import FloatArray, IntArray
 from cavity_env.physics.contact import ContactTopology, Planes, Tools, contact_topology
+from cavity_env.physics.hinges import dihedral_angles
 
 _DTYPES: dict[str, type[np.floating[Any]]] = {"float64": np.float64, "float32": np.float32}
 
@@ -392,8 +393,6 @@ class Model:
         """Rest dihedral angle (rad) and weight ``3 |e|^2 / A_e`` of each hinge, (H,) each, float64
         (``A_e`` the rest area of its two triangles; 0 where they are degenerate): a hinge's stiffness
         is ``bending_rigidity`` times its weight, N m."""
-        from cavity_env.physics.forces import dihedral_angles
-
         x = self.rest_positions[None].astype(np.float64)
         h = self.hinges
         angle, _ = dihedral_angles(x, h)

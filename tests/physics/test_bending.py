@@ -9,7 +9,8 @@ import pytest
 
 from cavity_env.physics import Control, Simulator, Terms
 from cavity_env.physics.diagnostics import bending_energy, total_energy
-from cavity_env.physics.forces import bending_force, dihedral_angles, total_force
+from cavity_env.physics.forces import bending_force, total_force
+from cavity_env.physics.hinges import dihedral_angles
 from cavity_env.physics.jacobians import bending_stiffness, force_jacobians
 from cavity_env.physics.stable_step import stable_dt
 from cavity_env.scene import build_scene, load_scene

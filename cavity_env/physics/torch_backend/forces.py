@@ -134,18 +134,6 @@ def volume_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     return pressure[:, None, None] * volume_gradient(tm, x)
 
 
-def _cross(a: Tensor, b: Tensor) -> Tensor:
-    """The reference's cross product, component by component (the same arithmetic)."""
-    return torch.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        dim=-1,
-    )
-
-
 def _over(d: Tensor, s: Tensor) -> Tensor:
     """``d / s`` (``s`` one axis shorter) where ``s > 0``, else 0 (gradient-safe)."""
     ok = s > 0
@@ -158,11 +146,11 @@ def hinge_frame(hinges: tuple[Tensor, ...], x: Tensor) -> tuple[Tensor, ...]:
     i, j, k, l = hinges  # noqa: E741
     xi, xj, xk, xl = take(x, i), take(x, j), take(x, k), take(x, l)
     e = xj - xi
-    na, nb = _cross(e, xk - xi), _cross(xi - xj, xl - xj)
+    na, nb = cross(e, xk - xi), cross(xi - xj, xl - xj)
     length = safe_norm(e)
     ok = length > 0
     inv = torch.where(ok, 1.0 / torch.where(ok, length, 1.0), 0.0)
-    sine = (_cross(na, nb) * e).sum(-1) * inv
+    sine = (cross(na, nb) * e).sum(-1) * inv
     return torch.atan2(sine, (na * nb).sum(-1)), xi, xj, xk, xl, e, na, nb, length, inv
 
 
