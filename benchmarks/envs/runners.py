@@ -38,6 +38,8 @@ class SceneInfo:
     """Precision of the physics."""
     settle_dtype: str
     """Precision of goal settling."""
+    contact: bool = False
+    """Whether the model has tools or planes (the kernel then runs the scalar layout at every B)."""
 
     @classmethod
     def load(cls, scenario: str) -> SceneInfo:
@@ -54,6 +56,7 @@ class SceneInfo:
             integrator=scene.simulation.integrator,
             dtype=task.model.dtype,
             settle_dtype=task.settle_model.dtype,
+            contact=task.model.has_contact,
         )
 
 
