@@ -22,8 +22,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from benchmarks.agents.compare import (
+    fmt_reached,
+    plot_curves,
+    ppo_entry,
+    ppo_stats,
+    seed_stats,
+    summary_cells,
+)
 from benchmarks.common import (
     RESULTS,
     ROOT,
@@ -42,7 +48,6 @@ TIMESTEPS = 15_000
 """Env steps per seed: measured to fit three seeds, two at a time, in 35 minutes on the 2 shared cores."""
 EVAL_FREQ = 1500
 """Env steps between the periodic validation evaluations (the learning curve)."""
-PPO_RESULTS = RESULTS / "agents.json"
 
 
 def train_missing(runs: Path, seeds: Sequence[int], timesteps: int, eval_freq: int, jobs: int) -> list[int]:
@@ -118,34 +123,6 @@ def training_span_s(runs: Sequence[Path]) -> float:
     return max(ends) - min(starts)
 
 
-def mean_ci(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and the 95 % Student-t half-width over the seeds (agents.report's interval)."""
-    from agents.report import t_ci95
-
-    return float(np.mean(values)), t_ci95(values)
-
-
-def ppo_sphere() -> dict[str, Any] | None:
-    """PPO's committed sphere results (``agents.json``), or None if absent."""
-    if not PPO_RESULTS.exists():
-        return None
-    for entry in json.loads(PPO_RESULTS.read_text()):
-        if entry["scenario"] == SCENARIO:
-            return dict(entry)
-    return None
-
-
-def _pct(mean: float, half: float) -> str:
-    return f"{mean * 100:.0f} ± {half * 100:.0f} %"
-
-
-def _reached(values: list[float | None]) -> str:
-    hits = [v for v in values if v is not None]
-    if not hits:
-        return "not reached"
-    return f"{np.mean(hits):.0f} s ({len(hits)}/{len(values)} seeds)"
-
-
 def summary_rows(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None) -> tuple[list[list[str]], dict]:
     """The table's rows (per seed, SAC + HER mean, PPO) and the numbers behind the mean row."""
     rows = []
@@ -164,47 +141,35 @@ def summary_rows(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None) -> tup
                 "not reached" if reached is None else f"{reached:.0f} s",
             ]
         )
-    stats = {
-        key: mean_ci([s["test"][key] for s in seeds]) for key in ("success_rate", "goal_error_mm", "effort")
-    }
-    stats.update(
-        {key: mean_ci([s[key] for s in seeds]) for key in ("train_wall_s", "cpu_s", "env_steps_per_s")}
-    )
+    stats = seed_stats([s["test"] for s in seeds], seeds, RUN_KEYS)
     rows.append(
         [
-            f"**SAC + HER ({len(seeds)} seeds)**",
-            _pct(*stats["success_rate"]),
-            "{:.3f} ± {:.3f}".format(*stats["goal_error_mm"]),
-            "{:.3f} ± {:.3f}".format(*stats["effort"]),
-            f"{seeds[0]['timesteps']:,}",
-            f"{stats['train_wall_s'][0]:.0f} s ({stats['cpu_s'][0]:.0f} CPU s)",
-            f"{stats['env_steps_per_s'][0]:.0f}",
-            _reached([s["wall_to_success_s"] for s in seeds]),
+            *summary_cells(f"**SAC + HER ({len(seeds)} seeds)**", stats, *_budget(seeds, stats)),
+            fmt_reached([s["wall_to_success_s"] for s in seeds]),
         ]
     )
     if ppo is not None:
         runs = ppo["ppo"]
-        p = {
-            key: mean_ci([r["eval"][key] for r in runs])
-            for key in ("success_rate", "goal_error_mm", "effort")
-        }
-        p.update(
-            {key: mean_ci([r[key] for r in runs]) for key in ("train_wall_s", "cpu_s", "env_steps_per_s")}
-        )
+        p = ppo_stats(ppo)
         rows.append(
             [
-                f"PPO ({len(runs)} seeds, agents.md)",
-                _pct(*p["success_rate"]),
-                "{:.3f} ± {:.3f}".format(*p["goal_error_mm"]),
-                "{:.3f} ± {:.3f}".format(*p["effort"]),
-                f"{runs[0]['timesteps']:,}",
-                f"{p['train_wall_s'][0]:.0f} s ({p['cpu_s'][0]:.0f} CPU s)",
-                f"{p['env_steps_per_s'][0]:.0f}",
-                _reached([r.get("wall_to_success_s") for r in runs]),
+                *summary_cells(f"PPO ({len(runs)} seeds, agents.md)", p, *_budget(runs, p)),
+                fmt_reached([r.get("wall_to_success_s") for r in runs]),
             ]
         )
         stats["ppo"] = p  # type: ignore[assignment]
     return rows, stats
+
+
+RUN_KEYS = ("train_wall_s", "cpu_s", "env_steps_per_s")
+"""Per-seed training figures summarised over the seeds."""
+
+
+def _budget(
+    runs: Sequence[dict[str, Any]], stats: dict[str, tuple[float, float]]
+) -> tuple[float, float, float]:
+    """Env steps per seed, mean training wall-clock and CPU seconds (the summary row's budget cells)."""
+    return float(runs[0]["timesteps"]), stats["train_wall_s"][0], stats["cpu_s"][0]
 
 
 HEADER = [
@@ -230,23 +195,11 @@ def plot(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None, path: Path) ->
     from agents.curves import read_curve
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    for i, s in enumerate(seeds):
-        steps = [r["timesteps"] for r in s["curve"]]
-        wall = [r["wall_s"] for r in s["curve"]]
-        success = [r["success_rate"] * 100 for r in s["curve"]]
-        label = f"SAC + HER ({len(seeds)} seeds)" if i == 0 else None
-        axes[0].plot(steps, success, color="C0", alpha=0.8, label=label)
-        axes[1].plot(wall, success, color="C0", alpha=0.8)
+    plot_curves(axes, [s["curve"] for s in seeds], f"SAC + HER ({len(seeds)} seeds)", color="C0", alpha=0.8)
     if ppo is not None:
-        for i, r in enumerate(ppo["ppo"]):
-            curve_path = ROOT / r["run"] / "eval_curve.csv"
-            if not curve_path.exists():
-                continue
-            curve = read_curve(curve_path)
-            label = f"PPO ({len(ppo['ppo'])} seeds, agents.md)" if i == 0 else None
-            success = [c["success_rate"] * 100 for c in curve]
-            axes[0].plot([c["timesteps"] for c in curve], success, color="C1", alpha=0.6, label=label)
-            axes[1].plot([c["wall_s"] for c in curve], success, color="C1", alpha=0.6)
+        paths = [ROOT / r["run"] / "eval_curve.csv" for r in ppo["ppo"]]
+        curves = [read_curve(p) for p in paths if p.exists()]
+        plot_curves(axes, curves, f"PPO ({len(ppo['ppo'])} seeds, agents.md)", color="C1", alpha=0.6)
     xlabels = ("env steps (log scale; the untrained point at 0 left out)", "training wall-clock (s)")
     for ax, xlabel in zip(axes, xlabels, strict=True):
         ax.axhline(80, color="grey", ls="--", lw=0.8)
@@ -289,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     seeds = [seed_result(runs / SCENARIO / f"seed{s}", args.episodes) for s in args.seeds]
-    ppo = ppo_sphere()
+    ppo = ppo_entry(SCENARIO)
     rows, stats = summary_rows(seeds, ppo)
     span = training_span_s([runs / SCENARIO / f"seed{s}" for s in args.seeds])
     plot(seeds, ppo, out / "sac_her_curve.png")

@@ -25,6 +25,15 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.agents.compare import (
+    TEST_KEYS,
+    fmt_reached,
+    plot_curves,
+    ppo_entry,
+    ppo_stats,
+    seed_stats,
+    summary_cells,
+)
 from benchmarks.common import (
     RESULTS,
     add_output_args,
@@ -57,24 +66,17 @@ def ppo_summary(
     """PPO's row for ``scenario`` from the agents benchmark's JSON; wall-clock to ``levels`` from its
     curves where ``runs`` holds them."""
     from agents.curves import read_curve, wall_to_success
-    from agents.report import t_ci95
 
-    entries = [e for e in json.loads(agents_json.read_text()) if e["scenario"] == scenario]
-    if not entries:
+    entry = ppo_entry(scenario, agents_json)
+    if entry is None:
         return {}
-    seeds = entries[0]["ppo"]
-    success = [s["eval"]["success_rate"] for s in seeds]
-    error = [s["eval"]["goal_error_mm"] for s in seeds]
+    seeds = entry["ppo"]
+    stats = ppo_stats(entry)
     out: dict[str, Any] = {
         "seeds": len(seeds),
-        "success_rate": float(np.mean(success)),
-        "success_rate_t95": t_ci95(success),
-        "goal_error_mm": float(np.mean(error)),
-        "goal_error_mm_t95": t_ci95(error),
-        "effort": float(np.mean([s["eval"]["effort"] for s in seeds])),
+        **{key: mean for key, (mean, _) in stats.items()},
+        **{f"{key}_t95": stats[key][1] for key in TEST_KEYS},
         "env_steps": int(np.mean([s["timesteps"] for s in seeds])),
-        "train_wall_s": float(np.mean([s["train_wall_s"] for s in seeds])),
-        "cpu_s": float(np.mean([s["cpu_s"] for s in seeds])),
         "wall_to_level_s": {},
     }
     for level in levels:
@@ -87,16 +89,6 @@ def ppo_summary(
         elif level == TARGET:
             out["wall_to_level_s"][f"{level:g}"] = [s["wall_to_success_s"] for s in seeds]
     return out
-
-
-def fmt_reached(walls: Sequence[float | None] | None) -> str:
-    """Mean wall-clock over the seeds that got there, with how many did."""
-    if walls is None:
-        return "-"
-    got = [w for w in walls if w is not None]
-    if not got:
-        return f"not reached (0/{len(walls)})"
-    return f"{np.mean(got):.0f} s ({len(got)}/{len(walls)} seeds)"
 
 
 def run_scenario(
@@ -146,14 +138,8 @@ def run_scenario(
 def scenario_table(scenario: str, runs: list[dict[str, Any]], ppo: dict[str, Any]) -> list[str]:
     """The Markdown table of one scene: the learner's seeds summarised, PPO beside it."""
     from agents.curves import wall_to_success
-    from agents.report import t_ci95
 
     level = ppo.get("success_rate")
-    success = [r["test"]["success_rate"] for r in runs]
-    error = [r["test"]["goal_error_mm"] for r in runs]
-    walls = [r["train_wall_s"] for r in runs]
-    steps = [r["env_steps"] for r in runs]
-    n = len(runs)
     header = [
         "learner",
         "test success",
@@ -165,30 +151,32 @@ def scenario_table(scenario: str, runs: list[dict[str, Any]], ppo: dict[str, Any
         f"wall-clock to {TARGET:.0%} (validation)",
         "wall-clock to PPO's final success" + (f" ({level:.0%})" if level is not None else ""),
     ]
+    stats = seed_stats([r["test"] for r in runs], runs, ("train_wall_s", "train_cpu_s", "env_steps"))
     rows = [
         [
-            f"first-order (APG, {n} seeds)",
-            f"{np.mean(success):.0%} ± {t_ci95(success):.0%}",
-            f"{np.mean(error):.3f} ± {t_ci95(error):.3f}",
-            f"{np.mean([r['test']['effort'] for r in runs]):.3f}",
-            f"{np.mean(steps):,.0f}",
-            f"{np.mean(walls):.0f} s ({np.mean([r['train_cpu_s'] for r in runs]):.0f} CPU s)",
-            f"{np.mean(steps) / np.mean(walls):.0f}",
+            *summary_cells(
+                f"first-order (APG, {len(runs)} seeds)",
+                stats,
+                stats["env_steps"][0],
+                stats["train_wall_s"][0],
+                stats["train_cpu_s"][0],
+            ),
             fmt_reached([wall_to_success(r["curve"], TARGET) for r in runs]),
             "-" if level is None else fmt_reached([wall_to_success(r["curve"], level) for r in runs]),
         ]
     ]
     if ppo:
         to_level = ppo["wall_to_level_s"]
+        p = {key: (ppo[key], ppo.get(f"{key}_t95", 0.0)) for key in TEST_KEYS}
         rows.append(
             [
-                f"PPO ({ppo['seeds']} seeds, agents.json)",
-                f"{ppo['success_rate']:.0%} ± {ppo['success_rate_t95']:.0%}",
-                f"{ppo['goal_error_mm']:.3f} ± {ppo['goal_error_mm_t95']:.3f}",
-                f"{ppo['effort']:.3f}",
-                f"{ppo['env_steps']:,}",
-                f"{ppo['train_wall_s']:.0f} s ({ppo['cpu_s']:.0f} CPU s)",
-                f"{ppo['env_steps'] / ppo['train_wall_s']:.0f}",
+                *summary_cells(
+                    f"PPO ({ppo['seeds']} seeds, agents.json)",
+                    p,
+                    ppo["env_steps"],
+                    ppo["train_wall_s"],
+                    ppo["cpu_s"],
+                ),
                 fmt_reached(to_level.get(f"{TARGET:g}")),
                 fmt_reached(to_level.get(f"{level:g}")),
             ]
@@ -211,27 +199,12 @@ def plot(results: dict[str, list[dict[str, Any]]], ppo_runs: Path | None, path: 
         ppo_curves = []
         if ppo_runs is not None:
             ppo_curves = [read_curve(p) for p in sorted((ppo_runs / scenario).glob("seed*/eval_curve.csv"))]
+        plot_curves(row, [r["curve"] for r in runs], "first-order (APG)", color="tab:red", alpha=0.8)
+        plot_curves(row, ppo_curves, "PPO", color="tab:blue", alpha=0.6)
         for ax, key, label in (
             (row[0], "timesteps", "env steps"),
             (row[1], "wall_s", "training wall-clock (s)"),
         ):
-            for i, r in enumerate(runs):
-                c = r["curve"]
-                ax.plot(
-                    [p[key] for p in c],
-                    [100 * p["success_rate"] for p in c],
-                    color="tab:red",
-                    alpha=0.8,
-                    label="first-order (APG)" if i == 0 else None,
-                )
-            for i, c in enumerate(ppo_curves):
-                ax.plot(
-                    [p[key] for p in c],
-                    [100 * p["success_rate"] for p in c],
-                    color="tab:blue",
-                    alpha=0.6,
-                    label="PPO" if i == 0 else None,
-                )
             ax.set_xscale("symlog", linthresh=1000 if key == "timesteps" else 10)
             ax.set_xlabel(f"{label} (log)")
             ax.set_ylabel("validation success (%)")
