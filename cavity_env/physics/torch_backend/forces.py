@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 
 from cavity_env.physics.torch_backend.contact import plane_contact, tool_contact
+from cavity_env.physics.torch_backend.geometry import cross, hinge_frame, over, safe_norm, take
 from cavity_env.physics.torch_backend.model import TorchModel
 
 Tensor = torch.Tensor
@@ -23,38 +24,9 @@ def _per_vertex(p: Tensor) -> Tensor:
     return p[:, None] if p.ndim == 1 else p
 
 
-def rounded_sqrt(a: Tensor) -> Tensor:
-    """sqrt(a), correctly rounded in float32 too.
-
-    Why: torch's vectorised float32 sqrt on the CPU is not correctly rounded (measured: 1 ulp off on
-    edge lengths of the 42-vertex sphere), so the float32 rest lengths - the edge lengths of the rounded
-    rest shape, correctly rounded - would not be an exact equilibrium. The float64 root of a float32
-    number rounded back to float32 is the correctly rounded float32 root.
-    """
-    if a.dtype == torch.float32 and a.device.type == "cpu":
-        return torch.sqrt(a.double()).float()
-    return torch.sqrt(a)
-
-
-def safe_norm(d: Tensor) -> Tensor:
-    """|d| over the last axis with a zero gradient (not nan) where d = 0."""
-    sq = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
-    positive = sq > 0
-    return torch.where(positive, rounded_sqrt(torch.where(positive, sq, 1.0)), 0.0)
-
-
 def _unit_or_zero(d: Tensor, length: Tensor, defined: Tensor) -> Tensor:
     """d / length where ``defined``, else 0 (gradient-safe)."""
     return torch.where(defined[..., None], d / torch.where(defined, length, 1.0)[..., None], 0.0)
-
-
-def take(x: Tensor, index: Tensor) -> Tensor:
-    """``x[:, index]`` for a 1-D index: (B, N, 3) -> (B, K, 3).
-
-    Why not ``x[:, index]``: torch's advanced indexing on a non-leading axis was 3x slower than
-    ``index_select`` on the CPU at B = 256 (and 100x at B = 16 with two threads on a loaded machine).
-    """
-    return torch.index_select(x, 1, index)
 
 
 def scatter_edges(tm: TorchModel, per_edge: Tensor) -> Tensor:
@@ -100,18 +72,6 @@ def gravity_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     return (tm.mass[:, None] * tm.gravity).expand_as(x)
 
 
-def cross(a: Tensor, b: Tensor) -> Tensor:
-    """Cross product over the last axis (written out, as the reference's kernels do)."""
-    return torch.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        dim=-1,
-    )
-
-
 def enclosed_volume(tm: TorchModel, x: Tensor) -> Tensor:
     """Signed enclosed volume by the divergence theorem, (B,), m^3."""
     a, b, c = (take(x, tm.corners[k]) for k in range(3))
@@ -134,26 +94,6 @@ def volume_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     return pressure[:, None, None] * volume_gradient(tm, x)
 
 
-def _over(d: Tensor, s: Tensor) -> Tensor:
-    """``d / s`` (``s`` one axis shorter) where ``s > 0``, else 0 (gradient-safe)."""
-    ok = s > 0
-    return torch.where(ok[..., None], d / torch.where(ok, s, 1.0)[..., None], 0.0)
-
-
-def hinge_frame(hinges: tuple[Tensor, ...], x: Tensor) -> tuple[Tensor, ...]:
-    """Per hinge: the dihedral angle (B, H), the corners, the edge, the faces' normals, the edge's
-    length and its inverse (0 for a collapsed edge)."""
-    i, j, k, l = hinges  # noqa: E741
-    xi, xj, xk, xl = take(x, i), take(x, j), take(x, k), take(x, l)
-    e = xj - xi
-    na, nb = cross(e, xk - xi), cross(xi - xj, xl - xj)
-    length = safe_norm(e)
-    ok = length > 0
-    inv = torch.where(ok, 1.0 / torch.where(ok, length, 1.0), 0.0)
-    sine = (cross(na, nb) * e).sum(-1) * inv
-    return torch.atan2(sine, (na * nb).sum(-1)), xi, xj, xk, xl, e, na, nb, length, inv
-
-
 def bending_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     """The discrete-shells bending force (:func:`cavity_env.physics.forces.bending_force`); the rest
     angles are this function's own at the rest shape (:meth:`TorchModel.from_model`), so rest is an
@@ -162,8 +102,8 @@ def bending_force(tm: TorchModel, x: Tensor, v: Tensor) -> Tensor:
     i, j, k, l = tm.hinges  # noqa: E741
     rest_angle, weight = tm.hinge_rest
     angle, xi, xj, xk, xl, e, na, nb, length, inv = hinge_frame(tm.hinges, x)
-    a = _over(na, (na * na).sum(-1))
-    b = _over(nb, (nb * nb).sum(-1))
+    a = over(na, (na * na).sum(-1))
+    b = over(nb, (nb * nb).sum(-1))
 
     def along(p: Tensor) -> Tensor:
         return ((p * e).sum(-1) * inv)[..., None]

@@ -18,6 +18,7 @@ import torch
 
 from cavity_env.physics.contact import ContactTopology, Planes, Tools
 from cavity_env.physics.model import Model
+from cavity_env.physics.torch_backend.geometry import hinge_frame
 
 Tensor = torch.Tensor
 
@@ -272,8 +273,6 @@ class TorchModel:
             hinge_rest=tuple(floats(a) for a in model.hinge_rest) if model.terms.bending else None,  # type: ignore[arg-type]
         )
         if out.hinges is not None and out.hinge_rest is not None:
-            from cavity_env.physics.torch_backend.forces import hinge_frame
-
             rest_angle = hinge_frame(out.hinges, out.rest_positions[None])[0][0]
             out = replace(out, hinge_rest=(rest_angle, out.hinge_rest[1]))
         return out
