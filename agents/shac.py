@@ -93,12 +93,17 @@ class ShacConfig:
     """Env steps between periodic validation evaluations (0: none)."""
     eval_episodes: int = 40
     """Validation episodes per periodic evaluation (seeds from :data:`agents.evaluate.VALIDATION_SEED`)."""
+    stop_at: float = 0.0
+    """Stop at the first periodic validation evaluation with at least this success rate (0: train the
+    whole budget)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.seed < 10:
             raise ValueError(f"seed {self.seed}: allowed 0..9 (training episodes stay below the eval seeds)")
         if self.num_envs < 1 or self.horizon < 1 or self.episode_steps < self.horizon:
             raise ValueError("num_envs >= 1, horizon >= 1 and episode_steps >= horizon are required")
+        if not 0.0 <= self.stop_at <= 1.0:
+            raise ValueError(f"stop_at {self.stop_at}: a success rate in [0, 1] (0: no early stop)")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype {self.dtype!r}: expected 'float32' or 'float64'")
 
@@ -363,6 +368,8 @@ def train(
             evaluate_now()
             while next_eval <= result.env_steps:
                 next_eval += config.eval_every
+            if result.curve and 0.0 < config.stop_at <= result.curve[-1]["success_rate"]:
+                break
     venv.close()
     return result
 

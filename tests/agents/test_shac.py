@@ -113,6 +113,26 @@ def test_policy_runs_in_the_evaluation_loop() -> None:
     env.close()
 
 
+def test_training_stops_at_the_first_validation_at_its_level() -> None:
+    """With ``stop_at``, training ends at the first periodic validation at or above it: the same run as
+    without, cut after that evaluation; a level never met spends the whole budget."""
+    env = make_env("sphere")
+    full = train(replace(TINY, env_steps=48, eval_every=8, eval_episodes=4), env)
+    rates = [row["success_rate"] for row in full.curve]
+    k = next(i for i in range(1, len(rates)) if rates[i] > 0.0)  # an untrained policy succeeds now and then
+    stopped = train(replace(TINY, env_steps=48, eval_every=8, eval_episodes=4, stop_at=rates[k]), env)
+    assert stopped.curve == [
+        {**row, "wall_s": got["wall_s"], "eval_wall_s": got["eval_wall_s"]}
+        for row, got in zip(full.curve[: k + 1], stopped.curve, strict=False)
+    ]
+    assert len(stopped.curve) == k + 1 and stopped.env_steps == full.curve[k]["timesteps"]
+    never = train(replace(TINY, env_steps=48, eval_every=8, eval_episodes=4, stop_at=1.0), env)
+    assert max(rates) < 1.0 and never.env_steps == 48
+    env.close()
+    with pytest.raises(ValueError, match="stop_at"):
+        ShacConfig(stop_at=1.5)
+
+
 def test_push_policy_starts_mid_range() -> None:
     """A push's normal component starts near 0.5 (where the env's clip leaves its gradient alive)."""
     venv = CavityReachVectorEnv(num_envs=2, scenario="sphere")

@@ -8,6 +8,7 @@ README quotes, through ``runpy`` as the interpreter would.
 from __future__ import annotations
 
 import csv
+import json
 import runpy
 import sys
 from collections.abc import Callable, Sequence
@@ -196,6 +197,24 @@ def test_shac_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert (out / "shac.json").stat().st_size > 0 and (out / "shac.png").stat().st_size > 0
 
 
+def test_time_to_success_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """One tiny first-order seed trains with its early stop armed, is tested and reported with a
+    verdict."""
+    pytest.importorskip("torch")
+    from benchmarks.agents.time_to_success import main
+
+    out = _quick(main, tmp_path)
+    md = (out / "time_to_success.md").read_text()
+    assert "| seed | reached 80% (validation) |" in md and "Target: every seed at 80%" in md
+    record = json.loads((out / "time_to_success.json").read_text())
+    (seed,) = record["seeds"]
+    curve = seed["curve"]
+    # it stopped at the first evaluation at 80 % or ran its whole budget
+    assert seed["reached"] == (curve[-1]["success_rate"] >= 0.8)
+    assert all(row["success_rate"] < 0.8 for row in curve[:-1])
+    assert seed["reached"] or seed["env_steps"] == seed["config"]["env_steps"]
+
+
 def test_sac_her_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     """Two tiny SAC + HER seeds train in subprocesses, are evaluated and reported beside PPO's sphere row."""
     pytest.importorskip("yaml")
@@ -264,6 +283,7 @@ ENTRY_POINTS = (
     "benchmarks.agents.shac",
     "benchmarks.agents.goals",
     "benchmarks.agents.sac_her",
+    "benchmarks.agents.time_to_success",
     "benchmarks.bench_physics",
     "benchmarks.bench_envs",
 )
