@@ -47,3 +47,32 @@ CavityReach-StomachInclusion-v0:
 CavityReach-StomachOnTable-v0:
   <<: *ppo-defaults
   n_timesteps: !!float 1e5
+
+# The tool scenes (CavityToolReach-*): the numbers of scenarios/agents/sphere_tool.toml. A tool starts
+# off the surface, so approaching, touching and pushing take several steps before the reward answers:
+# a discount of 0.97 (a horizon of about 30 steps) rather than 0.2, a constant-to-zero linear step size
+# from 3e-4, an initial log std of -0.5; rewards and observations normalised as above.
+CavityToolReach-Sphere-v0: &ppo-tools
+  n_timesteps: !!float 5e5
+  policy: 'MultiInputPolicy'
+  n_envs: 16
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: lin_3e-4
+  gamma: 0.97
+  gae_lambda: 0.95
+  normalize: "dict(norm_obs=True, norm_reward=True, clip_obs=10.0)"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-0.5)"
+
+# The default tool id is the sphere_tool scene.
+CavityToolReach-v0:
+  <<: *ppo-tools
+
+CavityToolReach-Stomach-v0:
+  <<: *ppo-tools
+  n_timesteps: !!float 3e5
+
+CavityToolReach-StomachPlane-v0:
+  <<: *ppo-tools
+  n_timesteps: !!float 3e5

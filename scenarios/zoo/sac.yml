@@ -42,3 +42,18 @@ CavityReach-StomachInclusion-v0:
 
 CavityReach-StomachOnTable-v0:
   <<: *sac-her-defaults
+
+# The tool scenes (CavityToolReach-*): the same numbers but a longer horizon (gamma 0.95), since the
+# approach delays the reward by several steps, and 40-80-step episodes. Not run here: a starting point.
+CavityToolReach-Sphere-v0: &sac-her-tools
+  <<: *sac-her-defaults
+  gamma: 0.95
+
+CavityToolReach-v0:
+  <<: *sac-her-tools
+
+CavityToolReach-Stomach-v0:
+  <<: *sac-her-tools
+
+CavityToolReach-StomachPlane-v0:
+  <<: *sac-her-tools

@@ -1,5 +1,6 @@
-"""rl-zoo3 on the shipped hyper-parameter files: the files cover every RL scene id, and the zoo's own
-``train`` command trains PPO and SAC + HER from them for a few hundred steps (``enjoy`` replays the PPO run).
+"""rl-zoo3 on the shipped hyper-parameter files: the files cover every RL scene id (reach and tool), and
+the zoo's own ``train`` command trains PPO and SAC + HER from them for a few hundred steps (``enjoy``
+replays the PPO run; PPO also trains on the tool task).
 
 The trainings run the zoo's command line in a subprocess (``--gym-packages cavity_env``, ``--conf-file``
 from ``python -m cavity_env.zoo``), as a user types it; skipped where rl_zoo3 is not installed.
@@ -21,8 +22,13 @@ from cavity_env import zoo
 HAS_ZOO = importlib.util.find_spec("rl_zoo3") is not None
 needs_zoo = pytest.mark.skipif(not HAS_ZOO, reason="rl_zoo3 is not installed (extra 'zoo')")
 
-SCENE_IDS = ("CavityReach-v0", *cavity_env.REACH_IDS.values())
-"""Every registered RL env id: each has an entry in each shipped file."""
+SCENE_IDS = (
+    "CavityReach-v0",
+    *cavity_env.REACH_IDS.values(),
+    "CavityToolReach-v0",
+    *cavity_env.TOOL_IDS.values(),
+)
+"""Every registered RL env id (reach and tool): each has an entry in each shipped file."""
 
 
 def _run(args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
@@ -58,15 +64,15 @@ def test_shipped_files_cover_every_scene_id_with_dict_policies() -> None:
                 assert "future" in entry["replay_buffer_kwargs"]
 
 
-def _train(algo: str, log: Path, steps: int, *params: str) -> None:
-    args = ["-m", "rl_zoo3.train", "--algo", algo, "--env", "CavityReach-Sphere-v0"]
+def _train(algo: str, log: Path, steps: int, *params: str, env_id: str = "CavityReach-Sphere-v0") -> None:
+    args = ["-m", "rl_zoo3.train", "--algo", algo, "--env", env_id]
     args += ["--gym-packages", "cavity_env", "--conf-file", str(zoo.config_path(algo))]
     args += ["-n", str(steps), "--seed", "0", "--log-folder", str(log), "--eval-freq", "-1"]
     args += ["--num-threads", "1", "--device", "cpu", "-params", *params]
     result = _run(args, cwd=log.parent)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
-    run = log / algo / "CavityReach-Sphere-v0_1"
-    assert (run / "CavityReach-Sphere-v0.zip").is_file(), sorted(p.name for p in run.iterdir())
+    run = log / algo / f"{env_id}_1"
+    assert (run / f"{env_id}.zip").is_file(), sorted(p.name for p in run.iterdir())
 
 
 @needs_zoo
@@ -89,3 +95,19 @@ def test_zoo_trains_ppo_then_enjoy_replays_it(tmp_path: Path) -> None:
 def test_zoo_trains_sac_with_her(tmp_path: Path) -> None:
     """SAC + ``HerReplayBuffer`` from ``sac.yml``: 200 steps, gradient updates from step 50."""
     _train("sac", tmp_path / "logs", 200, "learning_starts:50", "batch_size:32", "buffer_size:1000")
+
+
+@needs_zoo
+@pytest.mark.slow
+def test_zoo_trains_ppo_on_the_tool_task(tmp_path: Path) -> None:
+    """PPO from ``ppo.yml`` on ``CavityToolReach-Sphere-v0`` (two rollouts of 2 x 64 steps)."""
+    _train(
+        "ppo",
+        tmp_path / "logs",
+        256,
+        "n_envs:2",
+        "n_steps:64",
+        "batch_size:64",
+        "n_epochs:2",
+        env_id="CavityToolReach-Sphere-v0",
+    )
