@@ -67,6 +67,14 @@ OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 The per-feature helpers are also ``inline="always"`` and take arrays, not the topology tuple: a call
 that passes arrays across a function boundary pays their reference counts (~100 ns with the tuple),
 more than the arithmetic."""
+BORROWED: dict[str, Any] = {**OPTIONS, "_nrt": False}
+"""Options of the per-stage entry points (:func:`plane_contact_env`, ``_coupled.add_contact``, which
+inlines :func:`tool_contact_env`): numba's runtime (NRT) off, so no reference counting. They allocate
+nothing and only read and write arrays their caller holds for the whole call, so there is nothing for
+it to manage; with it on, each array taken out of the contact tuple, reshaped or passed to a call was
+incref'd and decref'd, atomically: ~50 pairs per call, 0.8 us of the 1.4 us a stage with two clear
+tools cost (measured on the stomach). A function that needed the runtime (an allocation) would not
+compile under these options."""
 
 PARALLEL_TOL2 = PARALLEL_TOL**2
 # Columns of the per-face frame scratch (F, 16): unit normal, in-plane edge normals w of the 3 slots,
@@ -87,6 +95,8 @@ SLACK = 1e-6
 """Relative slack on every broad-phase radius, far above the round-off of the distances it compares."""
 DEFAULT_TOOLS = 8
 """Tools a :func:`make_scratch` scratch caches lists for unless told otherwise."""
+PLANE_BLOCK = 32
+"""Vertices per block of :func:`plane_contact_env`'s first pass (measured: 16 to 64 cost alike)."""
 # Topology tuple (see pack_topology).
 FACES, SLOT_LO, SLOT_HI, FACE_EDGES, EDGES, EDGE_FACES, EDGE_SLOTS, VE_PTR, VE, VNBR, VF_PTR, VF = range(12)
 
@@ -796,27 +806,48 @@ def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_
         )
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
+def _plane_vertex(x, v, point, normal, law, out_f, i):  # type: ignore[no-untyped-def]
+    """Add the planes' contact force on vertex i into ``out_f``: each touching plane's in turn."""
+    xi = _row(x, i)
+    acc = (0.0, 0.0, 0.0)
+    touched = False
+    for p in range(point.shape[0]):
+        n = _row(normal, p)
+        delta = -_dot(_sub(xi, _row(point, p)), n)
+        if delta > 0.0:  # a plane clear of the vertex adds exactly zero: skipped
+            vi = _row(v, i)
+            rate = -_dot(vi, n)
+            fn = hunt_crossley(law, delta, rate)
+            vt = _sub(vi, _scale(_dot(vi, n), n))
+            scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])
+            acc = _add(acc, _add(_scale(fn, n), _scale(-scale, vt)))
+            touched = True
+    if touched:
+        for k in range(3):
+            out_f[i, k] += acc[k]
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
 def plane_contact_env(x, v, point, normal, law, out_f):  # type: ignore[no-untyped-def]
-    """One environment: add vertex-plane contact forces of planes (P, 3) into ``out_f`` (N, 3)."""
-    for i in range(x.shape[0]):
-        xi = _row(x, i)
-        acc = (0.0, 0.0, 0.0)
-        touched = False
+    """One environment: add vertex-plane contact forces of planes (P, 3) into ``out_f`` (N, 3).
+
+    Two passes per block of :data:`PLANE_BLOCK` vertices: a branch-free count of the (vertex, plane)
+    pairs in contact, by the same expression as the force's, then the force on each vertex of a block
+    that has any. Most blocks touch nothing, and the count costs a third of the branchy loop (measured);
+    a skipped vertex is one the force loop would have added nothing to, so the result is the same bits.
+    """
+    n_vertices = x.shape[0]
+    for lo in range(0, n_vertices, PLANE_BLOCK):
+        hi = min(lo + PLANE_BLOCK, n_vertices)
+        touching = 0
         for p in range(point.shape[0]):
-            n = _row(normal, p)
-            delta = -_dot(_sub(xi, _row(point, p)), n)
-            if delta > 0.0:  # a plane clear of the vertex adds exactly zero: skipped (most vertices)
-                vi = _row(v, i)
-                rate = -_dot(vi, n)
-                fn = hunt_crossley(law, delta, rate)
-                vt = _sub(vi, _scale(_dot(vi, n), n))
-                scale = law[3] * fn / np.sqrt(_dot(vt, vt) + law[4] * law[4])
-                acc = _add(acc, _add(_scale(fn, n), _scale(-scale, vt)))
-                touched = True
-        if touched:
-            for k in range(3):
-                out_f[i, k] += acc[k]
+            n, pt = _row(normal, p), _row(point, p)
+            for i in range(lo, hi):
+                touching += 1 if -_dot(_sub(_row(x, i), pt), n) > 0.0 else 0
+        if touching > 0:
+            for i in range(lo, hi):
+                _plane_vertex(x, v, point, normal, law, out_f, i)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]

@@ -258,10 +258,14 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
     on = (flags[5], flags[1], flags[3])
     vpar = (par[2], par[4])
     of[:] = zero
+    if contact is not None:  # the queries take (N, 3) rows: the views once, not per stage (~60 ns)
+        n = x.shape[0]
+        x2, v2, xs2, vs2 = x.reshape((n, 3)), v.reshape((n, 3)), xs.reshape((n, 3)), vs.reshape((n, 3))
+        force2 = force.reshape((n, 3))
     for it in range(nsub):
         add_internal(x, v, mdl, force, grad, small, lanes)
         if contact is not None:
-            add_contact(x, v, contact, it * contact[TSTEP][0], force)
+            add_contact(x2, v2, contact, it * contact[TSTEP][0], force2)
         if scheme == 0:  # explicit Euler: both updates from the old state
             for q in range(size):
                 a = total(of[q], f0f[q], xf[q], vf[q], rf[q], on, vpar) * im[q]
@@ -285,7 +289,7 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
                 c = half_h if stage == 0 else h
                 add_internal(xs, vs, mdl, force, grad, small, lanes)
                 if contact is not None:
-                    add_contact(xs, vs, contact, it * contact[TSTEP][0] + contact[TSTEP][1], force)
+                    add_contact(xs2, vs2, contact, it * contact[TSTEP][0] + contact[TSTEP][1], force2)
                 for q in range(size):
                     a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                     of[q] = zero
@@ -295,7 +299,7 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
                     vsf[q] = vf[q] + c * a
             add_internal(xs, vs, mdl, force, grad, small, lanes)
             if contact is not None:
-                add_contact(xs, vs, contact, it * contact[TSTEP][0] + contact[TSTEP][0], force)
+                add_contact(xs2, vs2, contact, it * contact[TSTEP][0] + contact[TSTEP][0], force2)
             for q in range(size):
                 a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                 of[q] = zero
@@ -400,7 +404,7 @@ def forces(x, v, f, has_f, mdl, bufs, small, out, contact):  # type: ignore[no-u
         vb = v[b].reshape((n, 3, 1))
         add_internal(xb, vb, mdl, force, bufs[GRAD], small, 1)
         if contact is not None:
-            add_contact(xb, vb, env_contact(contact, b, 0), 0.0, force)
+            add_contact(x[b], v[b], env_contact(contact, b, 0), 0.0, force.reshape((n, 3)))
         xf, vf, of, f0f, ob = (
             xb.reshape(size),
             vb.reshape(size),

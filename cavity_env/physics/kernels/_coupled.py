@@ -21,7 +21,7 @@ from typing import Any
 
 import numba as nb
 
-from cavity_env.physics.kernels._contact import plane_contact_env, tool_contact_env
+from cavity_env.physics.kernels._contact import BORROWED, plane_contact_env, tool_contact_env
 
 OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 """As the other kernels: no fastmath (see :data:`cavity_env.physics.kernels._core.OPTIONS`)."""
@@ -102,33 +102,32 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
     )
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**BORROWED)  # type: ignore[misc]
 def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
     """Add the contact forces of one environment at time ``t`` s into ``force``.
 
-    ``x``, ``v``, ``force``: (N, 3, 1) (the scalar layout); ``c`` from :func:`env_contact`. The tips are
-    ``tip0 + t * tool_v``, the reference's expression, so both evaluate the same poses to the bit.
-    """
-    n = x.shape[0]
-    x2, v2, f2 = x.reshape((n, 3)), v.reshape((n, 3)), force.reshape((n, 3))
+    ``x``, ``v``, ``force``: (N, 3) rows (views of the scalar layout's (N, 3, 1) arrays, made once by
+    the caller); ``c`` from :func:`env_contact`. The tips are ``tip0 + t * tool_v``, the reference's
+    expression, so both evaluate the same poses to the bit. Compiled without reference counting
+    (:data:`cavity_env.physics.kernels._contact.BORROWED`)."""
     flags = c[FLAGS]
     if flags[HAS_PLANES]:
-        plane_contact_env(x2, v2, c[P_POINT], c[P_NORMAL], c[P_LAW], f2)
+        plane_contact_env(x, v, c[P_POINT], c[P_NORMAL], c[P_LAW], force)
     if flags[HAS_TOOLS]:
         tip, tip0, tool_v = c[TIP], c[TIP0], c[TOOL_V]
         for i in range(tip0.shape[0]):  # the work array has spare rows
             for k in range(3):
                 tip[i, k] = tip0[i, k] + t * tool_v[i, k]
         tool_contact_env(
-            x2,
-            v2,
+            x,
+            v,
             tip,
             tool_v,
             c[TOPO],
             c[TOOLS],
             c[T_LAW],
             c[SCRATCH],
-            f2,
+            force,
             c[T_FORCE],
             c[T_TORQUE],
             c[T_PEN],
