@@ -165,15 +165,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         f"Command: `{command_line('benchmarks.agents.time_to_success', argv)}`  ",
         f"Machine: {describe_machine(load_start)}; torch {torch.__version__}, {THREADS} threads for torch and"
-        f" the kernels. Load average at the end: {', '.join(f'{x:.1f}' for x in load_average())}.",
+        " the kernels.",
         "",
         "Learner: the first-order learner (`agents/shac.py`, backpropagation through one control period of"
         " the physics on the torch backend), "
         + ", ".join(f"{k} = {first[k]}" for k in keys)
         + f"; at most {first['env_steps']:,} env steps per seed, a validation evaluation of"
         f" {first['eval_episodes']} episodes every {first['eval_every']:,}, stopping at the first at or above"
-        f" {LEVEL:.0%}. Wall-clock from the start of training to that stop, evaluations included (the env's"
-        " construction before it); the stopped policy then runs the"
+        f" {LEVEL:.0%}. Wall-clock from the start of training to that stop, evaluations included (building"
+        " the env and loading the compiled kernels come before it); the stopped policy then runs the"
         f" {3 if args.quick else TEST_EPISODES} test episodes, acting deterministically.",
         "",
         *markdown_table(header, rows),
