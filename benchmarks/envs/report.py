@@ -161,6 +161,12 @@ def why(
     ]
     if native:
         out[-1] += f", and the native env reaches {native / c.env_steps_per_s:.0%} of that."
+        if info.contact and native > c.env_steps_per_s:
+            out[-1] += (
+                " It can pass it: the ceiling holds the tools pressed to their goal configurations in"
+                " every stage, while random actions leave them clear of the surface much of the time, so"
+                " for a tool scene the ceiling is a pessimistic bound."
+            )
     if profile:
         parts = ", ".join(f"{name} {share:.0%}" for name, share in profile.items())
         out.append(
