@@ -123,6 +123,10 @@ def training_span_s(runs: Sequence[Path]) -> float:
     return max(ends) - min(starts)
 
 
+RUN_KEYS = ("train_wall_s", "cpu_s", "env_steps_per_s")
+"""Per-seed training figures summarised over the seeds."""
+
+
 def summary_rows(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None) -> tuple[list[list[str]], dict]:
     """The table's rows (per seed, SAC + HER mean, PPO) and the numbers behind the mean row."""
     rows = []
@@ -159,10 +163,6 @@ def summary_rows(seeds: list[dict[str, Any]], ppo: dict[str, Any] | None) -> tup
         )
         stats["ppo"] = p  # type: ignore[assignment]
     return rows, stats
-
-
-RUN_KEYS = ("train_wall_s", "cpu_s", "env_steps_per_s")
-"""Per-seed training figures summarised over the seeds."""
 
 
 def _budget(

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.curves import SUCCESS_TARGET
 from benchmarks.agents.compare import (
     TEST_KEYS,
     fmt_reached,
@@ -56,8 +57,19 @@ SCENE_CONFIGS: dict[str, dict[str, Any]] = {
 TEST_EPISODES = 100
 """Test episodes per trained policy (as the PPO table)."""
 
-TARGET = 0.8
+TARGET = SUCCESS_TARGET
 """Success rate whose first validation evaluation counts as "to success" (as the PPO table)."""
+
+SHOWN_CONFIG = (
+    "num_envs",
+    "horizon",
+    "episode_steps",
+    "learning_rate",
+    "lr_final_fraction",
+    "hidden",
+    "dtype",
+)
+"""The learner's settings that a results page states."""
 
 
 def ppo_summary(
@@ -252,7 +264,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         levels = [TARGET] if ppo_level is None else [TARGET, ppo_level]
         ppo[scenario] = ppo_summary(RESULTS / "agents.json", scenario, args.ppo_runs, levels)
     first = results[scenarios[0]][0]["config"]
-    keys = ("num_envs", "horizon", "episode_steps", "learning_rate", "lr_final_fraction", "hidden", "dtype")
     budgets = ", ".join(f"{s} {results[s][0]['config']['env_steps']:,}" for s in scenarios)
     lines = [
         "# First-order policy learner (short-horizon backpropagation through the physics) beside PPO",
@@ -265,7 +276,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         " task's reward terms (goal distance and effort), backpropagated through windows of"
         f" {first['horizon']} control period(s) of the scene's own physics on the torch backend"
         f" ({first['dtype']}); no critic (APG). "
-        + ", ".join(f"{k} = {first[k]}" for k in keys)
+        + ", ".join(f"{k} = {first[k]}" for k in SHOWN_CONFIG)
         + f". Budgets, env control steps simulated per seed: {budgets} (one env step is the scene's"
         " `[simulation] substeps` RK4 steps: 10 on the sphere, 12 on the stomach).",
         "",

@@ -25,7 +25,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+from agents.curves import SUCCESS_TARGET
 from benchmarks.agents.compare import fmt_pct, mean_ci
+from benchmarks.agents.shac import SHOWN_CONFIG
 from benchmarks.common import (
     RESULTS,
     add_output_args,
@@ -38,8 +40,8 @@ from benchmarks.common import (
     write_text,
 )
 
-LEVEL = 0.8
-"""The success rate to reach."""
+LEVEL = SUCCESS_TARGET
+"""The success rate to reach (the PPO table's)."""
 TARGET_S = 120.0
 """Wall-clock in which every seed should reach it, s."""
 THREADS = 2
@@ -159,7 +161,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     test = mean_ci([s["test"]["success_rate"] for s in seeds])
     wall = mean_ci([s["wall_s"] for s in seeds])
     first = seeds[0]["config"]
-    keys = ("num_envs", "horizon", "episode_steps", "learning_rate", "lr_final_fraction", "hidden", "dtype")
     lines = [
         f"# Time to {LEVEL:.0%} success on {DEFAULT_SCENARIO}",
         "",
@@ -169,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "Learner: the first-order learner (`agents/shac.py`, backpropagation through one control period of"
         " the physics on the torch backend), "
-        + ", ".join(f"{k} = {first[k]}" for k in keys)
+        + ", ".join(f"{k} = {first[k]}" for k in SHOWN_CONFIG)
         + f"; at most {first['env_steps']:,} env steps per seed, a validation evaluation of"
         f" {first['eval_episodes']} episodes every {first['eval_every']:,}, stopping at the first at or above"
         f" {LEVEL:.0%}. Wall-clock from the start of training to that stop, evaluations included (building"

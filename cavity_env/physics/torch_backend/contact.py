@@ -21,6 +21,7 @@ from typing import NamedTuple
 import torch
 
 from cavity_env.physics.contact import DEGENERATE_TOL, PARALLEL_TOL, ContactLaw
+from cavity_env.physics.torch_backend.geometry import cross
 from cavity_env.physics.torch_backend.model import TorchContact
 
 Tensor = torch.Tensor
@@ -46,17 +47,6 @@ class TorchToolContact(NamedTuple):
 def _dot(a: Tensor, b: Tensor) -> Tensor:
     """Dot product over the last axis, summed left to right as the reference does."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-def _cross(a: Tensor, b: Tensor) -> Tensor:
-    return torch.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        dim=-1,
-    )
 
 
 def _div(a: Tensor, b: Tensor) -> Tensor:
@@ -134,7 +124,7 @@ class _Found(NamedTuple):
 def _face_frames(x: Tensor, c: TorchContact) -> tuple[Tensor, Tensor, Tensor]:
     f = c.faces
     x0, x1, x2 = x[:, f[:, 0]], x[:, f[:, 1]], x[:, f[:, 2]]
-    normal = _unit(_cross(x1 - x0, x2 - x0))
+    normal = _unit(cross(x1 - x0, x2 - x0))
     xl, xh, xo = x[:, c.slot_lo], x[:, c.slot_hi], x[:, f]
     d, e = xo - xl, xh - xl
     w = d - _div(_dot(d, e), _dot(e, e))[..., None] * e
@@ -322,7 +312,7 @@ def tool_contact(c: TorchContact, x: Tensor, v: Tensor, tips: Tensor, tool_v: Te
         for j in range(3):  # barycentric sharing (Bridson, Fedkiw & Anderson 2002)
             vertex_force = vertex_force.index_add(1, f.vid[:, j], (f.lam[..., j : j + 1] * force).sum(1))
         tool_force = tool_force - force.sum(2)
-        tool_torque = tool_torque - _cross(f.point - p0, force).sum(2)
+        tool_torque = tool_torque - cross(f.point - p0, force).sum(2)
         penetration = torch.maximum(penetration, torch.where(f.mask, f.delta, 0.0).amax(-1))
     out = x.dtype
     return TorchToolContact(
