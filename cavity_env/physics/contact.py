@@ -600,7 +600,10 @@ def tool_contact(
     face_points.mask &= ~np.any(edge_pieces.mask[..., topo.face_edges], axis=-1)  # seams of edge pieces
     vertex_points = _vertices(op, topo, face_pieces.mask, edge_pieces.mask)
     # Line contacts share one law's worth between their pieces, by stretch length.
-    total = sum(np.sum(np.where(p.mask, p.stretch, 0.0), axis=-1) for p in (face_pieces, edge_pieces))
+    face_total, edge_total = (
+        np.sum(np.where(p.mask, p.stretch, 0.0), axis=-1) for p in (face_pieces, edge_pieces)
+    )
+    total = face_total + edge_total
     found = (face_points, face_pieces, edge_points, edge_pieces, vertex_points)
     weights = [
         np.ones(()),
