@@ -1,11 +1,13 @@
-"""SAC with hindsight experience replay (HER) on a reach scene, with the hyper-parameters of ``sac.yml``.
+"""SAC with hindsight experience replay (HER) on an RL scene, with the hyper-parameters of ``sac.yml``.
 
     python -m agents.sac_her --scenario sphere --timesteps 60000 --seed 0 --out-dir runs/sac_her
 
 The numbers are the shipped rl-zoo3 file's (``scenarios/zoo/sac.yml``, the entry of the scene's env id,
 read with PyYAML as rl-zoo3 reads it), so this trainer and ``python -m rl_zoo3.train --algo sac`` train
-the same agent; only ``n_timesteps`` is replaced by the budget asked for. SB3's ``SAC`` learns on a
-``DummyVecEnv`` of the goal-conditioned Dict env (``HerReplayBuffer`` calls the env's vectorised
+the same agent; only ``n_timesteps`` is replaced by the budget asked for. Every registered RL scene
+trains (:data:`SCENE_IDS`): the reach scenes (``CavityReach-*``) and the tool scenes
+(``CavityToolReach-*``), whose envs offer the same goal-conditioned Dict observation. SB3's ``SAC``
+learns on a ``DummyVecEnv`` of that Dict env (``HerReplayBuffer`` calls the env's vectorised
 ``compute_reward`` through ``env_method``), in ``VecNormalize`` (observations only) when the file says
 ``normalize``. Every ``eval_freq`` env steps :class:`agents.callbacks.FixedSeedEval` evaluates the
 deterministic policy on the first validation episodes and appends a row to ``eval_curve.csv``, the
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.policies import SAC_SETTINGS
+from cavity_env import REACH_IDS, TOOL_IDS
 from cavity_env.scene import DEFAULT_SCENARIO, load_scene
 
 PROG = "python -m agents.sac_her"
@@ -53,6 +56,21 @@ KNOWN_KEYS = {
 }
 """Every key this trainer reads; any other key of the entry is refused rather than dropped."""
 
+SCENE_IDS = {**REACH_IDS, **TOOL_IDS}
+"""The env id of every registered RL scene this trainer takes (reach scenes, then tool scenes)."""
+
+
+def scene_env_id(scenario: str) -> str:
+    """The registered env id of ``scenario`` (a scene name, or a scene file whose ``name`` is one), whose
+    ``sac.yml`` entry is read; any other scene (an experiment scene, an unknown name or file) is a
+    ``ValueError`` naming it and the scenes allowed."""
+    is_file = scenario.endswith(".toml") or os.sep in scenario  # as cavity_env.scene.resolve_scenario
+    scene = load_scene(scenario).name if is_file else scenario
+    if scene not in SCENE_IDS:
+        shown = f"scenario {scenario!r} (scene {scene!r})" if is_file else f"scenario {scene!r}"
+        raise ValueError(f"{shown} is not an RL scene; SAC + HER trains one of {', '.join(SCENE_IDS)}")
+    return SCENE_IDS[scene]
+
 
 def _call_kwargs(text: str, key: str) -> dict[str, Any]:
     """The keyword arguments of rl-zoo3's ``"dict(a=1, b='x')"`` strings, without ``eval``: literals only."""
@@ -69,15 +87,12 @@ def hyperparameters(scenario: str, path: Path | None = None) -> dict[str, Any]:
     as dicts, ``normalize`` as a bool (the shipped file unless ``path``)."""
     import yaml
 
-    from cavity_env import REACH_IDS
-
     if path is None:
         from cavity_env.zoo import config_path
 
         path = config_path("sac")
+    env_id = scene_env_id(scenario)
     entries = yaml.safe_load(Path(path).read_text())
-    scene = load_scene(scenario).name
-    env_id = REACH_IDS.get(scene, "")
     if env_id not in entries:
         raise KeyError(f"{path}: no entry for {env_id!r} (scenario {scenario!r})")
     entry = dict(entries[env_id])
@@ -146,8 +161,8 @@ def train_sac_her(
     from agents.train import _cpu_s, git_commit, versions
 
     torch.set_num_threads(torch_threads)
+    params = hyperparameters(scenario, config_file)  # refuses a scene that is not an RL scene
     scene = load_scene(scenario).name
-    params = hyperparameters(scenario, config_file)
     run_dir = Path(out_dir) / scene / f"seed{seed}"
     if (run_dir / "model.zip").exists() and not overwrite:
         raise FileExistsError(f"{run_dir} already holds a trained model (overwrite=True replaces it)")
@@ -209,7 +224,9 @@ def train_sac_her(
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scene name (default: %(default)s)")
+    p.add_argument(
+        "--scenario", default=DEFAULT_SCENARIO, help="RL scene, reach or tool (default: %(default)s)"
+    )
     p.add_argument("--timesteps", type=int, default=60_000, help="env steps (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
     p.add_argument("--out-dir", default="runs/sac_her", help="folder of runs (default: %(default)s)")

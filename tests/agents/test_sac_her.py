@@ -1,5 +1,6 @@
-"""SAC + HER (``agents.sac_her``): the hyper-parameters come from ``sac.yml``; a tiny run writes its files;
-``sac:PATH`` loads it and acts deterministically inside the action box; a seed repeats its run."""
+"""SAC + HER (``agents.sac_her``): the hyper-parameters come from ``sac.yml``, for every RL scene (reach and
+tool) and no other; a tiny run writes its files; ``sac:PATH`` loads it and acts deterministically inside the
+action box; a seed repeats its run; a tool scene trains too."""
 
 from __future__ import annotations
 
@@ -15,16 +16,17 @@ yaml = pytest.importorskip("yaml")
 from agents.curves import CURVE_FIELDS  # noqa: E402
 from agents.envs import make_env  # noqa: E402
 from agents.policies import make_policy  # noqa: E402
-from agents.sac_her import build_model, hyperparameters, train_sac_her  # noqa: E402
+from agents.sac_her import SCENE_IDS, build_model, hyperparameters, train_sac_her  # noqa: E402
+from cavity_env import REACH_IDS, TOOL_IDS  # noqa: E402
 from cavity_env.zoo import config_path  # noqa: E402
 
 SPHERE_ID = "CavityReach-Sphere-v0"
 
 
-def _tiny_yml(folder: Path, **changes: Any) -> Path:
-    """A copy of the shipped ``sac.yml`` with the sphere entry changed (small and quick to train)."""
+def _tiny_yml(folder: Path, env_id: str = SPHERE_ID, **changes: Any) -> Path:
+    """A copy of the shipped ``sac.yml`` with ``env_id``'s entry changed (small and quick to train)."""
     entries = yaml.safe_load(config_path("sac").read_text())
-    entry = dict(entries[SPHERE_ID])
+    entry = dict(entries[env_id])
     entry.update(
         {
             "buffer_size": 2000,
@@ -34,7 +36,7 @@ def _tiny_yml(folder: Path, **changes: Any) -> Path:
             **changes,
         }
     )
-    entries[SPHERE_ID] = entry
+    entries[env_id] = entry
     path = folder / "sac.yml"
     path.write_text(yaml.safe_dump(entries))
     return path
@@ -76,6 +78,29 @@ def test_a_changed_yml_changes_the_model(tmp_path: Path) -> None:
     assert model.gamma == 0.8 and model.batch_size == 64 and model.get_vec_normalize_env() is None
     assert model.policy.actor.latent_pi[0].out_features == 32
     model.get_env().close()
+
+
+def test_every_rl_scene_reads_its_own_entry() -> None:
+    """Each reach and tool scene resolves to its registered id and that id's numbers (the tool entries'
+    longer horizon included)."""
+    entries = yaml.safe_load(config_path("sac").read_text())
+    assert SCENE_IDS == {**REACH_IDS, **TOOL_IDS}
+    for scene, env_id in SCENE_IDS.items():
+        params = hyperparameters(scene)
+        assert params["env_id"] == env_id and params["gamma"] == float(entries[env_id]["gamma"]), scene
+    assert hyperparameters("sphere_tool")["gamma"] != hyperparameters("sphere")["gamma"]
+    assert hyperparameters("scenarios/stomach.toml")["env_id"] == REACH_IDS["stomach"]
+
+
+def test_a_scene_that_is_not_an_rl_scene_is_refused(tmp_path: Path) -> None:
+    """An experiment scene, an unknown name or a scene file of neither names itself and the allowed scenes
+    (it used to be a KeyError on an empty env id)."""
+    for scenario in ("press_sphere", "no_such_scene", "scenarios/press_sphere.toml"):
+        with pytest.raises(ValueError, match=r"'(press_sphere|no_such_scene)'.*sphere, stomach.*sphere_tool"):
+            hyperparameters(scenario)
+    with pytest.raises(ValueError, match="press_sphere"):
+        train_sac_her("press_sphere", 0, 10, tmp_path)
+    assert not any(tmp_path.iterdir())
 
 
 def test_unknown_or_unsafe_entries_are_refused(tmp_path: Path) -> None:
@@ -135,4 +160,26 @@ def test_same_seed_same_run(tiny_runs: tuple[Path, Path]) -> None:
     np.testing.assert_array_equal(
         make_policy(f"sac:{a}", env).act(obs), make_policy(f"sac:{b}", env).act(obs)
     )
+    env.close()
+
+
+def test_tiny_tool_run_trains_and_acts(tmp_path: Path) -> None:
+    """A tool scene (its Dict observation and ``compute_reward`` are HER's) trains from its own entry; its
+    ``sac:PATH`` acts inside the tool's action box; a reach scene refuses it."""
+    env_id = TOOL_IDS["sphere_tool"]
+    yml = _tiny_yml(tmp_path, env_id, learning_starts=50)  # after the first 40-step episode
+    meta = train_sac_her("sphere_tool", 0, 100, tmp_path, eval_freq=50, eval_episodes=1, config_file=yml)
+    run = tmp_path / "sphere_tool" / "seed0"
+    assert meta["scenario"] == "sphere_tool" and meta["timesteps"] == 100
+    assert (run / "model.zip").is_file() and (run / "vecnormalize.pkl").is_file()
+    env = make_env("sphere_tool")
+    obs, _ = env.reset(seed=1)
+    policy = make_policy(f"sac:{run}", env)
+    policy.reset(obs, 1)
+    action = policy.act(obs)
+    assert env.action_space.contains(action)
+    env.close()
+    env = make_env("sphere")
+    with pytest.raises(ValueError, match="sphere_tool"):
+        make_policy(f"sac:{run}", env)
     env.close()

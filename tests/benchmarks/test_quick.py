@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import runpy
 import sys
 from collections.abc import Callable, Sequence
@@ -224,7 +225,46 @@ def test_sac_her_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
     assert (out / "runs" / "sphere" / "seed1" / "test_eval.json").exists()
     md = (out / "sac_her.md").read_text()
     assert "| SAC + HER seed 0 |" in md and "| **SAC + HER (2 seeds)** |" in md
+    assert "the sphere's criterion (benchmarks/results/agents.md)" in md and "| PPO (3 seeds" in md
     assert (out / "sac_her.json").exists() and (out / "sac_her_curve.png").exists()
+
+
+def test_sac_her_quick_other_scene(tmp_path: Path, committed: dict[Path, float]) -> None:
+    """``--scenario``: a tool scene's seed trains under ``runs/<scene>``; the results take the scene's file
+    names and text, and the tool scenes' PPO row (one process, one seed)."""
+    pytest.importorskip("yaml")
+    from benchmarks.agents.sac_her import main
+
+    out = _quick(main, tmp_path, "--scenario", "sphere_tool", "--seeds", "0", "--jobs", "1")
+    assert (out / "runs" / "sphere_tool" / "seed0" / "test_eval.json").exists()
+    assert not (out / "sac_her.md").exists() and not (out / "runs" / "sphere").exists()
+    md = (out / "sac_her_sphere_tool.md").read_text()
+    assert md.startswith("# SAC + HER beside PPO: sphere_tool") and "| **SAC + HER (1 seeds)** |" in md
+    assert "the sphere_tool's criterion (benchmarks/results/agents_tools/agents.md)" in md
+    assert "| PPO (3 seeds" in md and "CavityToolReach-Sphere-v0" in md
+    assert "](sac_her_sphere_tool_curve.png)" in md and (out / "sac_her_sphere_tool_curve.png").exists()
+    assert not re.search(r"\bsphere\b", md)  # no word of the default scene's left in the text
+    record = json.loads((out / "sac_her_sphere_tool.json").read_text())
+    assert record["scenario"] == "sphere_tool" and record["timesteps"] == 300
+
+
+def test_sac_her_scenes_and_names(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every scene ``--scenario`` takes has a sized budget and a ``sac.yml`` entry; another scene is refused
+    by the parser; a scene without a committed PPO run says so."""
+    pytest.importorskip("yaml")
+    from agents.sac_her import hyperparameters
+    from benchmarks.agents.compare import ppo_entry
+    from benchmarks.agents.sac_her import SCENARIOS, main, ppo_note, ppo_results, result_stem
+
+    assert {"sphere", "stomach", "colon", "balloon", "sphere_tool"} <= set(SCENARIOS)
+    for scene in SCENARIOS:
+        assert hyperparameters(scene)["env_id"]
+    assert result_stem("sphere") == "sac_her" and result_stem("colon") == "sac_her_colon"
+    assert ppo_entry("stomach_tools", ppo_results("stomach_tools")) is None
+    assert "No PPO row" in ppo_note("stomach_tools", None)
+    with pytest.raises(SystemExit):
+        main(["--quick", "--scenario", "press_sphere"])
+    assert "invalid choice" in capsys.readouterr().err
 
 
 def test_goals_quick(tmp_path: Path, committed: dict[Path, float]) -> None:
