@@ -179,22 +179,18 @@ def why(
             f"* Against SubprocVecEnv (2 processes, {sub:,.0f} env-steps/s): both use the two cores. The"
             " native env makes one kernel call per control step for all envs"
         )
-        if info.contact:
-            out.append(
-                head + ", and one compiled pass for the guard and diagnostics; a model with contact runs"
-                " the kernel's scalar layout at every B (one env per thread at a time: the contact query"
-                " walks features by index and has nothing to vectorise across envs), the same per-env"
-                " arithmetic as each SubprocVecEnv worker's single env. Its gain is the per-env Python,"
-                " pickling and IPC it saves, which is small beside this physics."
-            )
-        else:
-            out.append(
-                head + ", in the across-env SIMD layout (from 32 envs: 2 threads x 16 lanes), and one"
-                " compiled pass for the guard and diagnostics; each SubprocVecEnv worker steps one env in"
-                " the scalar layout and adds per-env Python, pickling and IPC. At B = 16 the native env"
-                " runs the scalar layout too (8 envs per thread), so its gain there is the per-env overhead"
-                " alone."
-            )
+        contact = (
+            " (contact, which walks features by index and has nothing to vectorise, runs lane by lane"
+            " inside it)"
+            if info.contact
+            else ""
+        )
+        out.append(
+            head + f", in the across-env SIMD layout (from 32 envs: 2 threads x 16 lanes){contact}, and"
+            " one compiled pass for the guard and diagnostics; each SubprocVecEnv worker steps one env in"
+            " the scalar layout and adds per-env Python, pickling and IPC. At B = 16 the native env runs"
+            " the scalar layout too (8 envs per thread), so its gain there is the per-env overhead alone."
+        )
     for name, ceiling in ceilings.items():
         sub_n = rate(rows, name, "subproc", 2)
         if not sub_n:

@@ -39,7 +39,7 @@ class SceneInfo:
     settle_dtype: str
     """Precision of goal settling."""
     contact: bool = False
-    """Whether the model has tools or planes (the kernel then runs the scalar layout at every B)."""
+    """Whether the model has tools or planes."""
 
     @classmethod
     def load(cls, scenario: str) -> SceneInfo:

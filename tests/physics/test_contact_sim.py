@@ -92,7 +92,7 @@ def test_contact_geometry_is_optional_and_lazy() -> None:
         model.replace(tools="probe")
     with pytest.raises(ValueError, match=r"Model\.planes"):
         model.replace(planes=tools2())
-    assert kernels.Prepared(model).contact_tuple(None, None, DT, 1) is None
+    assert kernels.Prepared(model).contact_tuple(None, None, DT, 1, 1) is None
 
 
 def test_tool_poses_are_required_and_refused_where_they_must_be() -> None:
@@ -224,6 +224,43 @@ def test_batched_equals_single_envs_bit_for_bit_with_tools() -> None:
         single = sim.advance(State(x=x[b : b + 1], v=v[b : b + 1]), one)
         assert np.array_equal(single.x[0], batch.x[b]) and np.array_equal(single.v[0], batch.v[b])
         assert np.array_equal(sim.sense(single, one).tool_force[0], sensed.tool_force[b])
+
+
+@pytest.mark.parametrize("integrator", KERNEL_SCHEMES)
+def test_the_lanes_layout_with_contact_equals_single_envs_and_the_reference(integrator: str) -> None:
+    """A batch large enough for the lanes layout (a spare lane in the last chunk), its tools spread from
+    pressed to clear: each env equals its run alone (the one-lane layout) bit for bit, a second call
+    on the warm per-env broad-phase caches equals a fresh simulator's, and the batch equals the NumPy
+    reference to round-off."""
+    model, x3, v3, control, dt = kernel_case()
+    if integrator != "rk4":
+        dt = 0.5 * stable_dt(model, integrator)
+    b = kernels.MIN_LANES * numba.get_num_threads() + 3
+    assert kernels.layout(model, b)[0] == "lanes" and kernels.layout(model, 1)[0] == "scalar"
+    pick = np.arange(b) % 3
+    lift = np.linspace(-1e-3, 8e-3, b)[:, None, None] * np.array([0.2, 0.1, 1.0])  # pressed .. clear
+    tips, velocity = control.tool_position[pick] + lift, control.tool_velocity[pick]
+    start, batch_control = State(x=x3[pick], v=v3[pick]), Control(tool_position=tips, tool_velocity=velocity)
+    sim = Simulator(model, dt_s=dt, substeps=12, integrator=integrator, backend="numba")
+    batch = sim.advance(start, batch_control)
+    assert sim.sense(batch, batch_control).penetration.max(axis=1).min() == 0.0  # some envs stay clear
+    again = Simulator(model, dt_s=dt, substeps=12, integrator=integrator, backend="numba")
+    fresh = again.advance(start, batch_control)
+    warm = sim.advance(start, batch_control)
+    assert np.array_equal(fresh.x, warm.x) and np.array_equal(fresh.v, warm.v)
+    assert np.array_equal(fresh.x, batch.x) and np.array_equal(fresh.v, batch.v)
+    touching = 0
+    for e in range(b):
+        one = Control(tool_position=tips[e : e + 1], tool_velocity=velocity[e : e + 1])
+        single = sim.advance(State(x=start.x[e : e + 1], v=start.v[e : e + 1]), one)
+        assert np.array_equal(single.x[0], batch.x[e]) and np.array_equal(single.v[0], batch.v[e])
+        touching += int(sim.sense(single, one).penetration.max() > 0.0)
+    assert 3 <= touching < b
+    ref = Simulator(model, dt_s=dt, substeps=12, integrator=integrator, backend="numpy").advance(
+        start, batch_control
+    )
+    close(batch.x - start.x, ref.x - start.x, 1e-12)
+    close(batch.v, ref.v, 1e-12)
 
 
 def test_a_model_without_contact_runs_the_kernel_it_ran_before() -> None:

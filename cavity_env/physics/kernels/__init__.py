@@ -15,9 +15,11 @@ convention are the reference's; only the order of floating-point sums differs (r
 Contact (a model with tools or planes): every stage's force evaluation adds the planes' and the tools'
 contact through the compiled queries of :mod:`cavity_env.physics.kernels._contact`, with the tips at
 the stage's time (:mod:`cavity_env.physics.kernels._coupled`); :func:`sense` reads the contact on each
-tool. Contact models always run the **scalar** layout (one environment at a time, environments spread
-over threads): the contact query walks features by index, which has nothing to vectorise across lanes.
-A model without contact compiles and runs exactly the code it did before contact existed.
+tool. Contact models take either layout: the internal forces vectorise across lanes as without
+contact, and the contact query, which walks features by index and has nothing to vectorise, runs lane
+by lane on strided views of the chunk's rows. Each environment keeps its own broad-phase cache
+(:meth:`Prepared.contact_cache`), from stage to stage and from call to call. A model without contact
+compiles and runs exactly the code it did before contact existed.
 
 Layout (measured on 2 cores, ``benchmarks/results/physics.md``; :func:`layout` tells which one a batch
 gets):
@@ -172,6 +174,7 @@ class Prepared:
         self._scratch: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         self._steps: tuple[float, FloatArray] = (float("nan"), np.zeros(4, dtype=dt))
         self._contact_scratch: dict[int, tuple[Any, ...]] = {}
+        self._contact_cache: dict[int, tuple[Any, ...]] = {}
 
     @cached_property
     def contact_static(self) -> tuple[Any, ...]:
@@ -196,6 +199,14 @@ class Prepared:
             law = np.zeros(5)
         return (flags, *planes, topo, tools, law)
 
+    def _one_scratch(self, tool_rows: int) -> tuple[Any, ...]:
+        """One ``_contact.make_scratch`` for ``tool_rows`` tools; without tools (never read: the tool
+        branch is off), empty arrays of the right kinds."""
+        if self.model.tools is not None:
+            return _contact.make_scratch(self.model.contact_topology, tool_rows)
+        empty = SimpleNamespace(faces=np.zeros((0, 3)), edges=np.zeros((0, 2)), n_vertices=0)
+        return _contact.make_scratch(cast(ContactTopology, empty), 1)
+
     def contact_work(self, slots: int) -> tuple[Any, ...]:
         """Per-thread work arrays of the contact query for ``slots`` threads (kept for the next call):
         the stacked scratch, tips at the stage time, the tools' force, torque and penetration.
@@ -204,13 +215,8 @@ class Prepared:
         cache line (the stage counter and the tools' rows are written on every call).
         """
         if slots not in self._contact_scratch:
-            model = self.model
-            t = model.n_tools + SPARE_TOOL_ROWS
-            if model.tools is not None:
-                one = _contact.make_scratch(model.contact_topology, t)
-            else:  # never read (the tool branch is off): empty arrays of the right kinds
-                empty = SimpleNamespace(faces=np.zeros((0, 3)), edges=np.zeros((0, 2)), n_vertices=0)
-                one = _contact.make_scratch(cast(ContactTopology, empty), 1)
+            t = self.model.n_tools + SPARE_TOOL_ROWS
+            one = self._one_scratch(t)
             scratch = tuple(np.array(np.broadcast_to(a, (slots, *a.shape)), order="C") for a in one)
             self._contact_scratch[slots] = (
                 scratch,
@@ -221,10 +227,34 @@ class Prepared:
             )
         return self._contact_scratch[slots]
 
+    def contact_cache(self, envs: int) -> tuple[Any, ...]:
+        """The broad phase's cache for each of ``envs`` environments (kept for the next call): the
+        scratch entries ``_coupled.CACHE_FIRST`` to ``CACHE_STOP`` with an environment axis first.
+
+        Per environment, not per thread: lanes of one chunk take turns on a thread at every stage, and
+        an environment's lists stay valid from one call to the next (a cache checks itself, so a reset
+        or a new batch simply rebuilds; whatever it holds, the contacts are the same bits).
+        """
+        if envs not in self._contact_cache:
+            if len(self._contact_cache) > 4:  # batch sizes vary rarely; do not hoard memory
+                self._contact_cache.clear()
+            one = self._one_scratch(self.model.n_tools)
+            self._contact_cache[envs] = tuple(
+                np.array(np.broadcast_to(a, (envs, *a.shape)), order="C")
+                for a in one[_coupled.CACHE_FIRST : _coupled.CACHE_STOP]
+            )
+        return self._contact_cache[envs]
+
     def contact_tuple(
-        self, tool_position: FloatArray | None, tool_velocity: FloatArray | None, dt: float, slots: int
+        self,
+        tool_position: FloatArray | None,
+        tool_velocity: FloatArray | None,
+        dt: float,
+        slots: int,
+        envs: int,
     ) -> tuple[Any, ...] | None:
-        """The kernel's contact tuple (``_coupled``) for one call, or None for a model without contact.
+        """The kernel's contact tuple (``_coupled``) for one call on ``envs`` environments, or None for a
+        model without contact.
 
         ``tool_position``, ``tool_velocity``: (B, T, 3) float64, checked by the caller (None without
         tools: empty stand-ins).
@@ -236,13 +266,14 @@ class Prepared:
                 raise ValueError(
                     f"kernels: the model has {self.model.n_tools} tool(s): tool_position is required"
                 )
-            tool_position = tool_velocity = np.zeros((1, 0, 3))
+            tool_position = tool_velocity = np.zeros((envs, 0, 3))
         scratch, *work = self.contact_work(slots)
         flags, point, normal, plane_law, topo, tools, tool_law = self.contact_static
         tstep = np.array([dt, 0.5 * dt])
         out = (flags, point, normal, plane_law, *topo, *tools, tool_law)
         out += (np.ascontiguousarray(tool_position, dtype=np.float64),)
         out += (np.ascontiguousarray(tool_velocity, dtype=np.float64), tstep, *scratch, *work)
+        out += self.contact_cache(envs)
         if len(out) != _coupled.B_LENGTH:  # the layout _coupled.env_contact reads by literal index
             raise AssertionError(f"kernels: contact tuple of {len(out)}, expected {_coupled.B_LENGTH}")
         return out
@@ -301,10 +332,9 @@ def prepare(model: Model | Prepared) -> Prepared:
 
 
 def layout(model: Model, batch_size: int, threads: int | None = None) -> tuple[str, int, int]:
-    """``(name, chunks, lanes)`` that :func:`advance` uses for ``batch_size`` environments (a model with
-    contact: always the scalar layout)."""
+    """``(name, chunks, lanes)`` that :func:`advance` uses for ``batch_size`` environments."""
     threads = nb.get_num_threads() if threads is None else threads
-    if model.has_contact or -(-batch_size // threads) < MIN_LANES:
+    if -(-batch_size // threads) < MIN_LANES:
         return "scalar", min(batch_size, threads), 1
     bytes_per_lane = _core.N_BUFFERS * 3 * model.n_vertices * np.dtype(model.float_dtype).itemsize
     most = MAX_LANES if MAX_LANES * bytes_per_lane <= CHUNK_BYTES else MIN_LANES
@@ -355,7 +385,7 @@ def advance(
     name, chunks, lanes = layout(model, x.shape[0], threads)
     slots = min(chunks, threads)  # buffers per thread, not per chunk: chunks beyond threads queue
     bufs, small = prep.scratch(slots, lanes)
-    contact = prep.contact_tuple(tool_position, tool_velocity, float(dt), slots)
+    contact = prep.contact_tuple(tool_position, tool_velocity, float(dt), slots, x.shape[0])
     run = _core.run_parallel if slots > 1 else _core.run_serial
     args = (
         x,
@@ -429,7 +459,7 @@ def forces(
         bufs[0],
         small[0],
         out,
-        prep.contact_tuple(tool_position, tool_velocity, 0.0, 1),
+        prep.contact_tuple(tool_position, tool_velocity, 0.0, 1, x.shape[0]),
     )
     notify_compile(_core.forces, args, (x.dtype.char, args[-1] is None))
     _core.forces(*args)

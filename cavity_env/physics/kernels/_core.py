@@ -13,9 +13,10 @@ Per stage, the edge, volume and eq. 3 damping loops add into ``force``; one flat
 stage. Those flat loops are bound by L2 bandwidth, not arithmetic, hence few passes. Contact (a model
 with tools or planes) is added after the internal forces of every stage by
 :func:`cavity_env.physics.kernels._coupled.add_contact` at the stage's time (RK4: t0, t0 + h/2,
-t0 + h/2, t0 + h with t0 = k h for step k; the Euler schemes at t0), one environment at a time; the
-last argument ``contact`` is ``None`` for a model without contact, and numba prunes every contact
-branch from that specialisation, so it compiles to the code it compiled to before contact existed.
+t0 + h/2, t0 + h with t0 = k h for step k; the Euler schemes at t0), one environment at a time (in a
+lanes chunk, lane by lane); ``contact`` is ``None`` for a model without contact, and numba prunes
+every contact branch from that specialisation, so it compiles to the code it compiled to before
+contact existed.
 The same arithmetic runs in the same order in both layouts, without fast-math, so every environment
 gets bit-identical results whichever path and lane it runs in. Formulas: :mod:`cavity_env.physics.forces` and
 :mod:`cavity_env.physics.integrators`.
@@ -29,7 +30,7 @@ import numba as nb
 import numpy as np
 
 from cavity_env.physics.kernels._anchor import fit_goal
-from cavity_env.physics.kernels._coupled import TSTEP, add_contact, env_contact
+from cavity_env.physics.kernels._coupled import B_TSTEP, env_stage, lanes_contact
 from cavity_env.physics.kernels._fpenv import FTZ_DAZ, get_mxcsr, set_mxcsr
 
 OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
@@ -238,10 +239,11 @@ def total(f, f0, x, v, rest, on, par):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
-def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  # type: ignore[no-untyped-def]
+def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact, first, count, slot):  # type: ignore[no-untyped-def]
     """``nsub`` steps of one chunk in place, with the update formulas of integrators.py.
 
-    ``contact``: one environment's contact tuple (``_coupled.env_contact``, scalar layout), or None.
+    ``contact``: the batch's contact tuple (``_coupled``), or None; the chunk holds environments
+    ``first .. first + count - 1`` and runs on thread slot ``slot``.
     """
     h, half_h, h_sixth, two = steps[0], steps[1], steps[2], steps[3]
     par, flags = mdl[PAR], mdl[FLAGS]
@@ -258,14 +260,19 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
     on = (flags[5], flags[1], flags[3])
     vpar = (par[2], par[4])
     of[:] = zero
-    if contact is not None:  # the queries take (N, 3) rows: the views once, not per stage (~60 ns)
-        n = x.shape[0]
-        x2, v2, xs2, vs2 = x.reshape((n, 3)), v.reshape((n, 3)), xs.reshape((n, 3)), vs.reshape((n, 3))
-        force2 = force.reshape((n, 3))
+    if contact is not None:
+        tstep = contact[B_TSTEP]
+        if lanes is not None:  # the queries take (N, 3) rows: the views once, not per stage (~60 ns)
+            n = x.shape[0]
+            x2, v2, xs2, vs2 = x.reshape((n, 3)), v.reshape((n, 3)), xs.reshape((n, 3)), vs.reshape((n, 3))
+            force2 = force.reshape((n, 3))
     for it in range(nsub):
         add_internal(x, v, mdl, force, grad, small, lanes)
         if contact is not None:
-            add_contact(x2, v2, contact, it * contact[TSTEP][0], force2)
+            if lanes is None:
+                lanes_contact(x, v, contact, first, count, slot, it * tstep[0], force)
+            else:
+                env_stage(x2, v2, contact, first, slot, it * tstep[0], force2)
         if scheme == 0:  # explicit Euler: both updates from the old state
             for q in range(size):
                 a = total(of[q], f0f[q], xf[q], vf[q], rf[q], on, vpar) * im[q]
@@ -289,7 +296,10 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
                 c = half_h if stage == 0 else h
                 add_internal(xs, vs, mdl, force, grad, small, lanes)
                 if contact is not None:
-                    add_contact(xs2, vs2, contact, it * contact[TSTEP][0] + contact[TSTEP][1], force2)
+                    if lanes is None:
+                        lanes_contact(xs, vs, contact, first, count, slot, it * tstep[0] + tstep[1], force)
+                    else:
+                        env_stage(xs2, vs2, contact, first, slot, it * tstep[0] + tstep[1], force2)
                 for q in range(size):
                     a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                     of[q] = zero
@@ -299,7 +309,10 @@ def advance(x, v, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact):  #
                     vsf[q] = vf[q] + c * a
             add_internal(xs, vs, mdl, force, grad, small, lanes)
             if contact is not None:
-                add_contact(xs2, vs2, contact, it * contact[TSTEP][0] + contact[TSTEP][0], force2)
+                if lanes is None:
+                    lanes_contact(xs, vs, contact, first, count, slot, it * tstep[0] + tstep[0], force)
+                else:
+                    env_stage(xs2, vs2, contact, first, slot, it * tstep[0] + tstep[0], force2)
             for q in range(size):
                 a = total(of[q], f0f[q], xsf[q], vsf[q], rf[q], on, vpar) * im[q]
                 of[q] = zero
@@ -334,8 +347,9 @@ def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lane
                 for k in range(3):
                     xl[i, k, lane] = x[b, i, k] if b < x.shape[0] else rest[i, k, lane]
                     vl[i, k, lane] = v[b, i, k] if b < x.shape[0] else 0.0
-        advance(xl, vl, f0, mdl, scheme, steps, nsub, bufs, small, lanes, None)
-        for lane in range(min(nl, x.shape[0] - first)):
+        count = min(nl, x.shape[0] - first)
+        advance(xl, vl, f0, mdl, scheme, steps, nsub, bufs, small, lanes, contact, first, count, slot)
+        for lane in range(count):
             for i in range(n):
                 for k in range(3):
                     x[first + lane, i, k] = xl[i, k, lane]
@@ -344,11 +358,7 @@ def run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs, small, first, lane
         constant_force(f, has_f, first, mdl[MG], bufs[F0], 0)
         xb = x[first].reshape((n, 3, 1))
         vb = v[first].reshape((n, 3, 1))
-        if contact is None:
-            advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes, None)
-        else:
-            env = env_contact(contact, first, slot)
-            advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes, env)
+        advance(xb, vb, bufs[F0], mdl, scheme, steps, nsub, bufs, small, lanes, contact, first, 1, slot)
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]
@@ -379,7 +389,8 @@ def run_parallel(x, v, f, has_f, mdl, scheme, steps, nsub, ftz, bufs, small, lan
         if lanes is None:
             nl = bufs.shape[4]
             for c in range(s, (nenv + nl - 1) // nl, slots):
-                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], c * nl, lanes, None, s)
+                bs, ss = bufs[s], small[s]
+                run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bs, ss, c * nl, lanes, contact, s)
         else:
             for b in range(s * nenv // slots, (s + 1) * nenv // slots):
                 run_chunk(x, v, f, has_f, mdl, scheme, steps, nsub, bufs[s], small[s], b, lanes, contact, s)
@@ -404,7 +415,7 @@ def forces(x, v, f, has_f, mdl, bufs, small, out, contact):  # type: ignore[no-u
         vb = v[b].reshape((n, 3, 1))
         add_internal(xb, vb, mdl, force, bufs[GRAD], small, 1)
         if contact is not None:
-            add_contact(x[b], v[b], env_contact(contact, b, 0), 0.0, force.reshape((n, 3)))
+            env_stage(x[b], v[b], contact, b, 0, 0.0, force.reshape((n, 3)))
         xf, vf, of, f0f, ob = (
             xb.reshape(size),
             vb.reshape(size),

@@ -6,7 +6,8 @@ prunes every contact branch from that specialisation at compile time, so it runs
 before contact existed. Per stage, after the internal forces, :func:`add_contact` adds the planes'
 forces and the tools' (with the tips at the stage's time) into the stage force, through the per-env
 queries of :mod:`cavity_env.physics.kernels._contact`. One environment at a time, in its ``(N, 3)``
-rows (the scalar layout): contact models never take the lanes layout.
+rows: the one-lane layout's own rows (:func:`env_stage`), or each lane of a lanes chunk as a strided
+view (:func:`lanes_contact`).
 
 Batch-level tuple (:meth:`cavity_env.physics.kernels.Prepared.contact_tuple`, flat): switches (tools,
 planes), plane points, normals and law, contact topology, tools and their law, tips at the start of
@@ -50,14 +51,25 @@ HAS_TOOLS, HAS_PLANES = 0, 1
 # spliced in.
 # Batch slots: 0-3 as above, 4-15 topology, 16-18 tools, 19 their law, 20 tips at the start (B, T, 3),
 # 21 tool velocities (B, T, 3), 22 the step, 23-43 scratch (``_contact.make_scratch``, slot axis
-# first), 44-47 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T).
-B_LENGTH = 48
+# first), 44-47 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T),
+# 48-56 the broad phase's cache (scratch entries X_REF to F_LONG) with an environment axis first: each
+# environment keeps its own lists from call to call and from lane to lane.
+B_LENGTH = 57
+B_TSTEP = 22
+"""The step's index in the batch's tuple."""
+CACHE_FIRST, CACHE_STOP = 11, 20
+"""The scratch entries (``_contact.make_scratch``) that are kept per environment."""
 
 
-@nb.njit(**OPTIONS)  # type: ignore[misc]
+@nb.njit(**BORROWED)  # type: ignore[misc]
 def env_contact(c, b, s):  # type: ignore[no-untyped-def]
-    """The contact tuple of environment ``b`` (its tips and velocities) on slot ``s`` (its work arrays),
-    from the batch's flat tuple ``c``."""
+    """The contact tuple of environment ``b`` (its tips, velocities and broad-phase cache) on slot ``s``
+    (its work arrays), from the batch's flat tuple ``c``.
+
+    Runtime off like :func:`add_contact`, and only for callers with the runtime off (:func:`env_stage`,
+    :func:`lanes_contact`): its views carry no references, and a caller with the runtime on would
+    release references that were never taken.
+    """
     # Literal indices: a heterogeneous tuple takes no computed ones.
     topo = (c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15])
     scratch = (
@@ -72,15 +84,15 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
         c[31][s],
         c[32][s],
         c[33][s],
-        c[34][s],
-        c[35][s],
-        c[36][s],
-        c[37][s],
-        c[38][s],
-        c[39][s],
-        c[40][s],
-        c[41][s],
-        c[42][s],
+        c[48][b],
+        c[49][b],
+        c[50][b],
+        c[51][b],
+        c[52][b],
+        c[53][b],
+        c[54][b],
+        c[55][b],
+        c[56][b],
         c[43][s],
     )
     return (
@@ -93,7 +105,7 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
         c[19],
         c[20][b],
         c[21][b],
-        c[22],
+        c[B_TSTEP],
         scratch,
         c[44][s],
         c[45][s],
@@ -106,10 +118,10 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
 def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
     """Add the contact forces of one environment at time ``t`` s into ``force``.
 
-    ``x``, ``v``, ``force``: (N, 3) rows (views of the scalar layout's (N, 3, 1) arrays, made once by
-    the caller); ``c`` from :func:`env_contact`. The tips are ``tip0 + t * tool_v``, the reference's
-    expression, so both evaluate the same poses to the bit. Compiled without reference counting
-    (:data:`cavity_env.physics.kernels._contact.BORROWED`)."""
+    ``x``, ``v``, ``force``: (N, 3) rows (views of the one-lane layout's (N, 3, 1) arrays, made once
+    by the caller, or one lane of a lanes chunk); ``c`` from :func:`env_contact`. The tips are
+    ``tip0 + t * tool_v``, the reference's expression, so both evaluate the same poses to the bit.
+    Compiled without reference counting (:data:`cavity_env.physics.kernels._contact.BORROWED`)."""
     flags = c[FLAGS]
     if flags[HAS_PLANES]:
         plane_contact_env(x, v, c[P_POINT], c[P_NORMAL], c[P_LAW], force)
@@ -132,3 +144,22 @@ def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
             c[T_TORQUE],
             c[T_PEN],
         )
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
+def env_stage(x, v, c, b, slot, t, force):  # type: ignore[no-untyped-def]
+    """Add the contact forces of environment ``b`` (its ``(N, 3)`` rows ``x``, ``v``, ``force``) at
+    time ``t`` s, on thread slot ``slot``, from the batch's tuple ``c``."""
+    add_contact(x, v, env_contact(c, b, slot), t, force)
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
+def lanes_contact(x, v, c, first, count, slot, t, force):  # type: ignore[no-untyped-def]
+    """Add the contact forces of lanes ``0 .. count - 1`` of a lanes chunk (N, 3, L), environments
+    ``first, ...``, at time ``t`` s into ``force`` (N, 3, L).
+
+    Each lane is one environment's ``(N, 3)`` rows as a strided view (no copy), through the same
+    queries as the one-lane layout: the same arithmetic on the same values, so the same bits.
+    """
+    for lane in range(count):
+        env_stage(x[:, :, lane], v[:, :, lane], c, first + lane, slot, t, force[:, :, lane])
