@@ -209,7 +209,8 @@ class Prepared:
 
     def contact_work(self, slots: int) -> tuple[Any, ...]:
         """Per-thread work arrays of the contact query for ``slots`` threads (kept for the next call):
-        the stacked scratch, tips at the stage time, the tools' force, torque and penetration.
+        the stacked scratch, tips at the stage time, the tools' force, torque and penetration, and the
+        lanes layout's per-lane scratch (planes' touch counts, tools' displacement bounds).
 
         Per-tool rows come with :data:`SPARE_TOOL_ROWS` spare ones, so that no two threads write to one
         cache line (the stage counter and the tools' rows are written on every call).
@@ -224,6 +225,7 @@ class Prepared:
                 np.zeros((slots, t, 3)),
                 np.zeros((slots, t, 3)),
                 np.zeros((slots, t)),
+                np.zeros((slots, 2, MAX_LANES)),
             )
         return self._contact_scratch[slots]
 
@@ -239,10 +241,12 @@ class Prepared:
             if len(self._contact_cache) > 4:  # batch sizes vary rarely; do not hoard memory
                 self._contact_cache.clear()
             one = self._one_scratch(self.model.n_tools)
-            self._contact_cache[envs] = tuple(
+            stacked = [
                 np.array(np.broadcast_to(a, (envs, *a.shape)), order="C")
                 for a in one[_coupled.CACHE_FIRST : _coupled.CACHE_STOP]
-            )
+            ]
+            stacked[0] = np.ascontiguousarray(np.moveaxis(stacked[0], 0, -1))  # X_REF (N, 3, B)
+            self._contact_cache[envs] = tuple(stacked)
         return self._contact_cache[envs]
 
     def contact_tuple(
@@ -272,8 +276,9 @@ class Prepared:
         tstep = np.array([dt, 0.5 * dt])
         out = (flags, point, normal, plane_law, *topo, *tools, tool_law)
         out += (np.ascontiguousarray(tool_position, dtype=np.float64),)
+        *work, lane_work = work
         out += (np.ascontiguousarray(tool_velocity, dtype=np.float64), tstep, *scratch, *work)
-        out += self.contact_cache(envs)
+        out += (*self.contact_cache(envs), lane_work)
         if len(out) != _coupled.B_LENGTH:  # the layout _coupled.env_contact reads by literal index
             raise AssertionError(f"kernels: contact tuple of {len(out)}, expected {_coupled.B_LENGTH}")
         return out

@@ -527,24 +527,29 @@ def _disp2(x, x_ref, i):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
-def _refresh(x, tip, topo, tools, scratch):  # type: ignore[no-untyped-def]
+def _refresh(x, tip, topo, tools, scratch, measured):  # type: ignore[no-untyped-def]
     """The largest vertex displacement ``D`` from the cache's reference state (0 after a rebuild), with
-    the lists rebuilt first wherever a tool's bound ``D + d <= margin`` is broken or was never set."""
+    the lists rebuilt first wherever a tool's bound ``D + d <= margin`` is broken or was never set.
+
+    ``measured``: ``D`` where the caller has measured it (:func:`lanes_displacement`), else negative."""
     n_tools = tools[0].shape[0]
     if n_tools > scratch[T_CACHE].shape[0]:
         raise ValueError("tool_contact_env: more tools than the scratch caches (make_scratch n_tools)")
     x_ref, cache = scratch[X_REF], scratch[T_CACHE]
-    # Four running maxima: one chain would wait on each max's latency (~3x slower, measured).
-    n = x.shape[0]
-    m0 = m1 = m2 = m3 = 0.0
-    for i in range(0, n - 3, 4):
-        m0 = max(m0, _disp2(x, x_ref, i))
-        m1 = max(m1, _disp2(x, x_ref, i + 1))
-        m2 = max(m2, _disp2(x, x_ref, i + 2))
-        m3 = max(m3, _disp2(x, x_ref, i + 3))
-    for i in range(n - n % 4, n):
-        m0 = max(m0, _disp2(x, x_ref, i))
-    disp = np.sqrt(max(max(m0, m1), max(m2, m3)))
+    if measured >= 0.0:
+        disp = measured
+    else:
+        # Four running maxima: one chain would wait on each max's latency (~3x slower, measured).
+        n = x.shape[0]
+        m0 = m1 = m2 = m3 = 0.0
+        for i in range(0, n - 3, 4):
+            m0 = max(m0, _disp2(x, x_ref, i))
+            m1 = max(m1, _disp2(x, x_ref, i + 1))
+            m2 = max(m2, _disp2(x, x_ref, i + 2))
+            m3 = max(m3, _disp2(x, x_ref, i + 3))
+        for i in range(n - n % 4, n):
+            m0 = max(m0, _disp2(x, x_ref, i))
+        disp = np.sqrt(max(max(m0, m1), max(m2, m3)))
     ok = True
     for t in range(n_tools):
         dt = _sub(_row(tip, t), (cache[t, P_REF], cache[t, P_REF + 1], cache[t, P_REF + 2]))
@@ -621,7 +626,9 @@ def _candidates(x, topo, scratch, t, p0, a, length, r, disp):  # type: ignore[no
 
 
 @nb.njit(**OPTIONS, inline="always")  # type: ignore[misc]
-def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen):  # type: ignore[no-untyped-def]
+def tool_contact_env(  # type: ignore[no-untyped-def]
+    x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf, out_tt, out_pen, measured
+):
     """One environment: add the tools' contact forces into ``out_f`` (N, 3); write ``out_tf``, ``out_tt``
     (T, 3) (force and torque about the tip on each tool) and ``out_pen`` (T,) (deepest penetration).
 
@@ -630,7 +637,9 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
     :func:`make_scratch`. Any float dtype; arithmetic in float64.
 
     Broad phase: the cached lists and sphere tests of the module docstring; ``scratch`` carries the
-    cache from call to call (any state may follow any other: a broken bound rebuilds).
+    cache from call to call (any state may follow any other: a broken bound rebuilds). ``measured``:
+    the largest vertex displacement from the cache's reference state where the caller measured it
+    (negative: measured here).
     """
     radius, length_t, axis = tools
     frame, fsig, pieces, fstamp, estamp = (
@@ -653,7 +662,7 @@ def tool_contact_env(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_tf
     outs = (out_f, out_tf, out_tt, out_pen)
     counter[0] += 1
     frame_stamp = np.float64(counter[0])  # frames computed for this state carry it
-    disp = _refresh(x, tip, topo, tools, scratch)
+    disp = _refresh(x, tip, topo, tools, scratch, measured)
     for t in range(radius.shape[0]):
         counter[0] += 1
         stamp = counter[0]
@@ -803,6 +812,7 @@ def tool_contact_batch(x, v, tip, tool_v, topo, tools, law, scratch, out_f, out_
             out_tf[b],
             out_tt[b],
             out_pen[b],
+            -1.0,
         )
 
 
@@ -848,6 +858,61 @@ def plane_contact_env(x, v, point, normal, law, out_f):  # type: ignore[no-untyp
         if touching > 0:
             for i in range(lo, hi):
                 _plane_vertex(x, v, point, normal, law, out_f, i)
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
+def plane_contact_lanes(x, v, point, normal, law, count, out_f, touch):  # type: ignore[no-untyped-def]
+    """:func:`plane_contact_env` for lanes ``0 .. count - 1`` of a lanes chunk (N, 3, L) at once, into
+    ``out_f`` (N, 3, L); ``touch`` (L,) (any float dtype) is scratch.
+
+    The first pass of each block counts every lane's touching pairs in one loop across lanes (the
+    same expression as :func:`plane_contact_env`'s, in float64, so the same verdicts); a lane that has
+    any then takes the block's vertices through :func:`_plane_vertex` on its strided rows, as
+    :func:`plane_contact_env` would: the same bits.
+    """
+    n_vertices = x.shape[0]
+    for lo in range(0, n_vertices, PLANE_BLOCK):
+        hi = min(lo + PLANE_BLOCK, n_vertices)
+        for lane in range(count):
+            touch[lane] = 0.0
+        for p in range(point.shape[0]):
+            n0, n1, n2 = np.float64(normal[p, 0]), np.float64(normal[p, 1]), np.float64(normal[p, 2])
+            p0, p1, p2 = np.float64(point[p, 0]), np.float64(point[p, 1]), np.float64(point[p, 2])
+            for i in range(lo, hi):
+                for lane in range(count):
+                    d = (
+                        (np.float64(x[i, 0, lane]) - p0) * n0
+                        + (np.float64(x[i, 1, lane]) - p1) * n1
+                        + (np.float64(x[i, 2, lane]) - p2) * n2
+                    )
+                    touch[lane] += 1.0 if -d > 0.0 else 0.0
+        for lane in range(count):
+            if touch[lane] > 0.0:
+                xl, vl, fl = x[:, :, lane], v[:, :, lane], out_f[:, :, lane]
+                for i in range(lo, hi):
+                    _plane_vertex(xl, vl, point, normal, law, fl, i)
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
+def lanes_displacement(x, x_ref, first, count, out):  # type: ignore[no-untyped-def]
+    """Into ``out`` (L,): each lane's largest vertex displacement from its environment's reference state,
+    for lanes ``0 .. count - 1`` of a chunk (N, 3, L) of environments ``first, ...``, with ``x_ref``
+    (N, 3, B) (environment innermost, so the loop across lanes reads both contiguously).
+
+    The same squared distances as :func:`_refresh`'s (``_disp2``: components subtracted, then summed
+    in order) and the same maximum of them (a maximum does not depend on the order), so the same value.
+    """
+    for lane in range(count):
+        out[lane] = 0.0
+    for i in range(x.shape[0]):
+        for lane in range(count):
+            b = first + lane
+            d0 = np.float64(x[i, 0, lane]) - np.float64(x_ref[i, 0, b])
+            d1 = np.float64(x[i, 1, lane]) - np.float64(x_ref[i, 1, b])
+            d2 = np.float64(x[i, 2, lane]) - np.float64(x_ref[i, 2, b])
+            out[lane] = max(out[lane], d0 * d0 + d1 * d1 + d2 * d2)
+    for lane in range(count):
+        out[lane] = np.sqrt(out[lane])
 
 
 @nb.njit(**OPTIONS)  # type: ignore[misc]

@@ -22,7 +22,13 @@ from typing import Any
 
 import numba as nb
 
-from cavity_env.physics.kernels._contact import BORROWED, plane_contact_env, tool_contact_env
+from cavity_env.physics.kernels._contact import (
+    BORROWED,
+    lanes_displacement,
+    plane_contact_env,
+    plane_contact_lanes,
+    tool_contact_env,
+)
 
 OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 """As the other kernels: no fastmath (see :data:`cavity_env.physics.kernels._core.OPTIONS`)."""
@@ -52,9 +58,12 @@ HAS_TOOLS, HAS_PLANES = 0, 1
 # Batch slots: 0-3 as above, 4-15 topology, 16-18 tools, 19 their law, 20 tips at the start (B, T, 3),
 # 21 tool velocities (B, T, 3), 22 the step, 23-43 scratch (``_contact.make_scratch``, slot axis
 # first), 44-47 tips at the stage time, tool force, torque (slots, T, 3) and penetration (slots, T),
-# 48-56 the broad phase's cache (scratch entries X_REF to F_LONG) with an environment axis first: each
-# environment keeps its own lists from call to call and from lane to lane.
-B_LENGTH = 57
+# 48-56 the broad phase's cache (scratch entries X_REF to F_LONG) with an environment axis first (last
+# for X_REF, (N, 3, B), so that a lanes chunk reads its lanes' reference states contiguously): each
+# environment keeps its own lists from call to call and from lane to lane; 57 per-slot lane scratch
+# (slots, 2, MAX_LANES) float64.
+B_LENGTH = 58
+LANE_WORK = 57
 B_TSTEP = 22
 """The step's index in the batch's tuple."""
 CACHE_FIRST, CACHE_STOP = 11, 20
@@ -84,7 +93,7 @@ def env_contact(c, b, s):  # type: ignore[no-untyped-def]
         c[31][s],
         c[32][s],
         c[33][s],
-        c[48][b],
+        c[48][:, :, b],
         c[49][b],
         c[50][b],
         c[51][b],
@@ -122,10 +131,17 @@ def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
     by the caller, or one lane of a lanes chunk); ``c`` from :func:`env_contact`. The tips are
     ``tip0 + t * tool_v``, the reference's expression, so both evaluate the same poses to the bit.
     Compiled without reference counting (:data:`cavity_env.physics.kernels._contact.BORROWED`)."""
-    flags = c[FLAGS]
-    if flags[HAS_PLANES]:
+    if c[FLAGS][HAS_PLANES]:
         plane_contact_env(x, v, c[P_POINT], c[P_NORMAL], c[P_LAW], force)
-    if flags[HAS_TOOLS]:
+    add_tools(x, v, c, t, force, -1.0)
+
+
+@nb.njit(**BORROWED)  # type: ignore[misc]
+def add_tools(x, v, c, t, force, measured):  # type: ignore[no-untyped-def]
+    """The tools' part of :func:`add_contact` (nothing for a model without tools); ``measured``: the
+    environment's largest vertex displacement from its broad-phase reference state, or negative
+    (``_contact.tool_contact_env``)."""
+    if c[FLAGS][HAS_TOOLS]:
         tip, tip0, tool_v = c[TIP], c[TIP0], c[TOOL_V]
         for i in range(tip0.shape[0]):  # the work array has spare rows
             for k in range(3):
@@ -143,6 +159,7 @@ def add_contact(x, v, c, t, force):  # type: ignore[no-untyped-def]
             c[T_FORCE],
             c[T_TORQUE],
             c[T_PEN],
+            measured,
         )
 
 
@@ -158,8 +175,18 @@ def lanes_contact(x, v, c, first, count, slot, t, force):  # type: ignore[no-unt
     """Add the contact forces of lanes ``0 .. count - 1`` of a lanes chunk (N, 3, L), environments
     ``first, ...``, at time ``t`` s into ``force`` (N, 3, L).
 
-    Each lane is one environment's ``(N, 3)`` rows as a strided view (no copy), through the same
-    queries as the one-lane layout: the same arithmetic on the same values, so the same bits.
+    The passes over every vertex run across lanes at once: the planes' screen
+    (:func:`~cavity_env.physics.kernels._contact.plane_contact_lanes`) and the tools' displacement
+    bound (:func:`~cavity_env.physics.kernels._contact.lanes_displacement`); then each lane's tools,
+    its ``(N, 3)`` rows as strided views (no copy), through the one-lane layout's queries. Per lane that
+    is the same arithmetic on the same values in the same order (planes, then tools), so the same bits.
     """
-    for lane in range(count):
-        env_stage(x[:, :, lane], v[:, :, lane], c, first + lane, slot, t, force[:, :, lane])
+    work = c[LANE_WORK][slot]
+    if c[FLAGS][HAS_PLANES]:
+        plane_contact_lanes(x, v, c[P_POINT], c[P_NORMAL], c[P_LAW], count, force, work[0])
+    if c[FLAGS][HAS_TOOLS]:
+        disp = work[1]
+        lanes_displacement(x, c[48], first, count, disp)
+        for lane in range(count):
+            env = env_contact(c, first + lane, slot)
+            add_tools(x[:, :, lane], v[:, :, lane], env, t, force[:, :, lane], disp[lane])
