@@ -231,7 +231,8 @@ class Prepared:
 
     def contact_cache(self, envs: int) -> tuple[Any, ...]:
         """The broad phase's cache for each of ``envs`` environments (kept for the next call): the
-        scratch entries ``_coupled.CACHE_FIRST`` to ``CACHE_STOP`` with an environment axis first.
+        scratch entries ``_coupled.CACHE_FIRST`` to ``CACHE_STOP`` with an environment axis first, but
+        last for the reference states, (N, 3, B), which a lanes chunk reads across its lanes at once.
 
         Per environment, not per thread: lanes of one chunk take turns on a thread at every stage, and
         an environment's lists stay valid from one call to the next (a cache checks itself, so a reset
