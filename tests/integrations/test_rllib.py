@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -50,11 +51,18 @@ def _stamp() -> str:
     return json.dumps({"pins": PINS, "python": python, "root": str(ROOT), "dependencies": deps})
 
 
+RAY_TOKEN = secrets.token_hex(32)
+"""The test cluster's token: Ray 2.61 requires token authentication on every cluster (``RAY_AUTH_MODE``
+defaults to ``token``), and ``ray start`` refuses to start without one; the head, ``ray status`` and
+the client all get it through the environment."""
+
+
 def _clean_env(**more: str) -> dict[str, str]:
-    drop = ("PYTHONPATH", "VIRTUAL_ENV", "RAY_ADDRESS")
+    drop = ("PYTHONPATH", "VIRTUAL_ENV", "RAY_ADDRESS", "RAY_AUTH_TOKEN_PATH")
     env = {k: v for k, v in os.environ.items() if k not in drop}
     threads = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
-    return {**env, **threads, "RAY_USAGE_STATS_ENABLED": "0", **more}
+    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": RAY_TOKEN}
+    return {**env, **threads, **auth, "RAY_USAGE_STATS_ENABLED": "0", **more}
 
 
 @pytest.fixture(scope="module")

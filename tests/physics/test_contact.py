@@ -582,6 +582,7 @@ def test_env_kernel_adds_into_the_callers_buffer() -> None:
         K.make_scratch(topo),
         out_f,
         *outs,
+        -1.0,  # the broad phase measures its displacement bound itself
     )
     np.testing.assert_allclose(out_f - 1.0, ref.vertex_force[0], atol=1e-12)
     np.testing.assert_allclose(outs[0], ref.tool_force[0], rtol=1e-12, atol=1e-15)
