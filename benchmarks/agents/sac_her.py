@@ -134,7 +134,7 @@ def seed_result(run: Path, scenario: str, episodes: int) -> dict[str, Any]:
     curve = read_curve(run / "eval_curve.csv")
     return {
         "seed": meta["seed"],
-        "run": str(run.relative_to(ROOT)) if run.is_relative_to(ROOT) else str(run),
+        "run": str(_shown(run)),
         "timesteps": meta["timesteps"],
         "train_wall_s": meta["train_wall_s"],
         "eval_wall_s": meta["eval_wall_s"],

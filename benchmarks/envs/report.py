@@ -180,13 +180,13 @@ def why(
             " native env makes one kernel call per control step for all envs"
         )
         contact = (
-            " (contact, which walks features by index and has nothing to vectorise, runs lane by lane"
-            " inside it)"
+            "; contact, which walks features by index and has nothing to vectorise, runs lane by lane"
+            " inside it"
             if info.contact
             else ""
         )
         out.append(
-            head + f", in the across-env SIMD layout (from 32 envs: 2 threads x 16 lanes){contact}, and"
+            head + f", in the across-env SIMD layout (from 32 envs: 2 threads x 16 lanes{contact}), and"
             " one compiled pass for the guard and diagnostics; each SubprocVecEnv worker steps one env in"
             " the scalar layout and adds per-env Python, pickling and IPC. At B = 16 the native env runs"
             " the scalar layout too (8 envs per thread), so its gain there is the per-env overhead alone."

@@ -63,6 +63,8 @@ HAS_TOOLS, HAS_PLANES = 0, 1
 # environment keeps its own lists from call to call and from lane to lane; 57 per-slot lane scratch
 # (slots, 2, MAX_LANES) float64.
 B_LENGTH = 58
+B_X_REF = 48
+"""The per-env reference states' index in the batch's tuple (the first per-env cache entry)."""
 LANE_WORK = 57
 B_TSTEP = 22
 """The step's index in the batch's tuple."""
@@ -186,7 +188,7 @@ def lanes_contact(x, v, c, first, count, slot, t, force):  # type: ignore[no-unt
         plane_contact_lanes(x, v, c[P_POINT], c[P_NORMAL], c[P_LAW], count, force, work[0])
     if c[FLAGS][HAS_TOOLS]:
         disp = work[1]
-        lanes_displacement(x, c[48], first, count, disp)
+        lanes_displacement(x, c[B_X_REF], first, count, disp)
         for lane in range(count):
             env = env_contact(c, first + lane, slot)
             add_tools(x[:, :, lane], v[:, :, lane], env, t, force[:, :, lane], disp[lane])
